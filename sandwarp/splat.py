@@ -1,0 +1,181 @@
+"""Differentiable subtractive splatting: torch autograd over the Warp kernels in ``kernels/splat.py``.
+
+    S(x) = Σ_i Σ_k α_i G(q_ik(x))            (sand density; G is the 3σ compact-support Gaussian)
+    C(x) = max(b − c · S(x), 0)              (per channel; b light-table colour, c absorption)
+
+``splat_density`` is the public entry point; ``composite`` the colour model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+import warp as wp
+
+from sandwarp.kernels import splat as K
+from sandwarp.warp_bridge import launch_scope, warp_view
+
+TILE = int(K.TILE)
+CUTOFF_SIGMA = math.sqrt(float(K.CUTOFF_Q))
+
+
+@dataclass
+class PairCapacity:
+    """Host-side size of the (tile, kernel) pair list, grown from the counts the kernels report.
+
+    On the CPU the needed count is read after every binning (reading is free there), so every
+    splat is exact.  On CUDA it is read every ``check_every`` calls, and on request
+    (``check_now``, e.g. after a topology change), to keep host synchronisation out of the
+    iterations; ``dropped_calls`` counts calls whose pair list overflowed before it grew.
+    """
+
+    capacity: int = 1 << 16
+    headroom: float = 1.5
+    check_every: int = 16
+    calls: int = 0
+    dropped_calls: int = 0
+    force_check: bool = field(default=False, repr=False)
+
+    def check_now(self) -> None:
+        self.force_check = True
+
+    def wants_check(self, device: torch.device) -> bool:
+        return device.type == "cpu" or self.force_check or self.calls % self.check_every == 0
+
+    def grow_for(self, needed: int) -> bool:
+        """Record ``needed`` pairs; return True if the list was too small (and grow it)."""
+        self.force_check = False
+        if needed <= self.capacity:
+            return False
+        self.capacity = int(needed * self.headroom) + 1024
+        return True
+
+
+_default_capacities: dict[tuple, PairCapacity] = {}
+
+
+def _capacity_for(device: torch.device, height: int, width: int) -> PairCapacity:
+    key = (str(device), height, width)
+    if key not in _default_capacities:
+        _default_capacities[key] = PairCapacity()
+    return _default_capacities[key]
+
+
+@dataclass
+class Binning:
+    """The (tile, kernel) pairs of one splat; tensors on the splat's device."""
+
+    tiles_x: int
+    tile_starts: torch.Tensor  # (T,) int32
+    tile_counts: torch.Tensor  # (T,) int32
+    pair_kernel: torch.Tensor  # (capacity,) int32
+    pair_tile: torch.Tensor  # (capacity,) int32
+    total: torch.Tensor  # (1,) int32, pairs needed (may exceed capacity)
+
+
+def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: PairCapacity) -> Binning:
+    device = means.device
+    tiles_x = (width + TILE - 1) // TILE
+    tiles_y = (height + TILE - 1) // TILE
+    n_tiles = tiles_x * tiles_y
+    inputs = [warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
+              warp_view(scales, wp.vec2), warp_view(opacity), width, height, tiles_x, tiles_y]
+    n_points = means.shape[0]
+    while True:
+        counts = torch.zeros(n_tiles, dtype=torch.int32, device=device)
+        starts = torch.empty_like(counts)
+        cursor = torch.zeros_like(counts)
+        total = torch.empty(1, dtype=torch.int32, device=device)
+        pair_kernel = torch.empty(capacity.capacity, dtype=torch.int32, device=device)
+        pair_tile = torch.empty_like(pair_kernel)
+        if n_points:
+            wp.launch(K.bin_count, dim=n_points, inputs=inputs, outputs=[warp_view(counts)])
+        wp.utils.array_scan(warp_view(counts), warp_view(starts), inclusive=False)
+        wp.launch(K.bin_total, dim=1, inputs=[warp_view(starts), warp_view(counts)], outputs=[warp_view(total)])
+        if n_points:
+            wp.launch(K.bin_emit, dim=n_points, inputs=inputs + [warp_view(starts)],
+                      outputs=[warp_view(cursor), warp_view(pair_kernel), warp_view(pair_tile)])
+        check = capacity.wants_check(device)
+        capacity.calls += 1
+        if not check or not capacity.grow_for(int(total.item())):
+            return Binning(tiles_x, starts, counts, pair_kernel, pair_tile, total)
+
+
+class _SplatDensity(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, means, angles, scales, opacity, point_stroke, height, width, capacity):
+        means, angles, scales, opacity, point_stroke = (
+            t.detach().contiguous() for t in (means, angles, scales, opacity, point_stroke))
+        density = torch.empty(height, width, dtype=torch.float32, device=means.device)
+        with launch_scope(means.device):
+            binning = _bin(means, angles, point_stroke, scales, opacity, height, width, capacity)
+            wp.launch(K.splat_forward, dim=(height, width),
+                      inputs=[warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
+                              warp_view(scales, wp.vec2), warp_view(opacity), binning.tiles_x,
+                              warp_view(binning.tile_starts), warp_view(binning.tile_counts),
+                              warp_view(binning.pair_kernel)],
+                      outputs=[warp_view(density)])
+        ctx.save_for_backward(means, angles, scales, opacity, point_stroke,
+                              binning.pair_kernel, binning.pair_tile, binning.total)
+        ctx.tiles_x = binning.tiles_x
+        return density
+
+    @staticmethod
+    def backward(ctx, grad_density):
+        means, angles, scales, opacity, point_stroke, pair_kernel, pair_tile, total = ctx.saved_tensors
+        grad_density = grad_density.detach().contiguous().float()
+        g_means = torch.zeros_like(means)
+        g_angles = torch.zeros_like(angles)
+        g_scales = torch.zeros_like(scales)
+        g_opacity = torch.zeros_like(opacity)
+        with launch_scope(means.device):
+            wp.launch(K.splat_backward, dim=pair_kernel.shape[0],
+                      inputs=[warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
+                              warp_view(scales, wp.vec2), warp_view(opacity), ctx.tiles_x,
+                              warp_view(total), warp_view(pair_kernel), warp_view(pair_tile),
+                              warp_view(grad_density)],
+                      outputs=[warp_view(g_means, wp.vec2), warp_view(g_angles),
+                               warp_view(g_scales, wp.vec2), warp_view(g_opacity)])
+        return g_means, g_angles, g_scales, g_opacity, None, None, None, None
+
+
+def point_strokes(offsets: torch.Tensor, n_points: int) -> torch.Tensor:
+    """(P,) int32 stroke index of every point, from (N+1,) offsets (no host sync)."""
+    counts = (offsets[1:] - offsets[:-1]).long()
+    ids = torch.arange(counts.shape[0], device=offsets.device, dtype=torch.int32)
+    return torch.repeat_interleave(ids, counts, output_size=n_points)
+
+
+def splat_density(means: torch.Tensor, angles: torch.Tensor, scales: torch.Tensor,
+                  opacity: torch.Tensor, offsets: torch.Tensor, height: int, width: int,
+                  point_stroke: torch.Tensor | None = None,
+                  capacity: PairCapacity | None = None) -> torch.Tensor:
+    """Differentiable sand density of curve-guided Gaussian strokes.
+
+    Args:
+        means: (P, 2) float32 kernel centres, pixels (x right, y down; pixel (i, j) centre (j+.5, i+.5)).
+        angles: (P,) float32 per-kernel rotation, radians (the σ_x axis is at angle θ from +x).
+        scales: (N, 2) float32 per-stroke standard deviations (σ_x, σ_y), pixels.
+        opacity: (N,) float32 per-stroke opacity α.
+        offsets: (N+1,) int32; the points of stroke i are offsets[i]:offsets[i+1].
+        height, width: output size in pixels.
+        point_stroke: optional (P,) int32 stroke of every point (derived from offsets if absent).
+        capacity: optional pair-list sizing state to reuse across calls (one per image size and device).
+
+    Returns:
+        (height, width) float32 density S; differentiable w.r.t. means, angles, scales, opacity.
+        Kernels with α ≤ 0 or a non-positive scale are skipped.
+    """
+    if point_stroke is None:
+        point_stroke = point_strokes(offsets.to(means.device), means.shape[0])
+    if capacity is None:
+        capacity = _capacity_for(means.device, height, width)
+    return _SplatDensity.apply(means.float(), angles.float(), scales.float(), opacity.float(),
+                               point_stroke.to(torch.int32), int(height), int(width), capacity)
+
+
+def composite(density: torch.Tensor, background: torch.Tensor, absorption: torch.Tensor) -> torch.Tensor:
+    """Subtractive colour: (H, W) density → (H, W, 3) image C = max(b − c·S, 0)."""
+    return torch.clamp(background.view(1, 1, 3) - absorption.view(1, 1, 3) * density.unsqueeze(-1), min=0.0)

@@ -1,0 +1,51 @@
+"""Glue between torch tensors and Warp launches: devices, zero-copy views, streams."""
+
+from __future__ import annotations
+
+import contextlib
+
+import torch
+import warp as wp
+
+wp.config.quiet = True
+_initialised = False
+
+
+def init_warp() -> None:
+    """Initialise Warp once, quietly."""
+    global _initialised
+    if not _initialised:
+        wp.init()
+        _initialised = True
+
+
+def resolve_device(name: str = "auto") -> str:
+    """Map a user device name to a torch device string: ``auto`` → ``cuda:0`` if Warp sees a GPU, else ``cpu``."""
+    init_warp()
+    if name == "auto":
+        return "cuda:0" if wp.is_cuda_available() and torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda"):
+        if not (wp.is_cuda_available() and torch.cuda.is_available()):
+            raise ValueError(f"device {name!r} was asked for but no CUDA GPU is visible")
+        return name if ":" in name else "cuda:0"
+    if name == "cpu":
+        return "cpu"
+    raise ValueError(f"unknown device {name!r} (use auto, cpu or cuda[:N])")
+
+
+def warp_view(t: torch.Tensor, dtype=None) -> wp.array:
+    """Zero-copy Warp view of a detached, contiguous tensor (``dtype`` e.g. ``wp.vec2`` for (n, 2))."""
+    return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False)
+
+
+@contextlib.contextmanager
+def launch_scope(device: torch.device):
+    """Run Warp launches on ``device`` and, on CUDA, on torch's current stream (no extra sync)."""
+    init_warp()
+    if device.type == "cuda":
+        stream = wp.stream_from_torch(torch.cuda.current_stream(device))
+        with wp.ScopedDevice(wp.device_from_torch(device)), wp.ScopedStream(stream, sync_enter=False):
+            yield
+    else:
+        with wp.ScopedDevice("cpu"):
+            yield
