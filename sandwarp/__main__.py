@@ -1,0 +1,3 @@
+from sandwarp.cli.main import main
+
+main()
