@@ -130,14 +130,21 @@ def bin_count(
     tiles_x: int,
     tiles_y: int,
     tile_counts: wp.array(dtype=wp.int32),
+    conics: wp.array(dtype=wp.vec3),
+    alphas: wp.array(dtype=float),
 ):
-    """Per kernel: add 1 to the count of every tile its cut-off ellipse meets."""
+    """Per kernel: its conic (a, b, c) and opacity (0 if skipped), and +1 on the count of every
+    tile its cut-off ellipse meets."""
     p = wp.tid()
     s = point_stroke[p]
     if not is_live(opacity[s], scales[s]):
+        alphas[p] = 0.0
+        conics[p] = wp.vec3(0.0, 0.0, 0.0)
         return
     mean = means[p]
     conic = kernel_conic(angles[p], scales[s])
+    conics[p] = conic
+    alphas[p] = opacity[s]
     r = tile_rect(mean, angles[p], scales[s], tiles_x, tiles_y)
     for ty in range(r[1], r[3] + 1):
         for tx in range(r[0], r[2] + 1):
@@ -160,7 +167,8 @@ def bin_emit(
     angles: wp.array(dtype=float),
     point_stroke: wp.array(dtype=wp.int32),
     scales: wp.array(dtype=wp.vec2),
-    opacity: wp.array(dtype=float),
+    conics: wp.array(dtype=wp.vec3),
+    alphas: wp.array(dtype=float),
     width: int,
     height: int,
     tiles_x: int,
@@ -172,11 +180,11 @@ def bin_emit(
 ):
     """Per kernel: write (tile, kernel) into every tile's slice of the pair list (same test as bin_count)."""
     p = wp.tid()
-    s = point_stroke[p]
-    if not is_live(opacity[s], scales[s]):
+    if alphas[p] == 0.0:
         return
+    s = point_stroke[p]
     mean = means[p]
-    conic = kernel_conic(angles[p], scales[s])
+    conic = conics[p]
     r = tile_rect(mean, angles[p], scales[s], tiles_x, tiles_y)
     capacity = pair_kernel.shape[0]
     for ty in range(r[1], r[3] + 1):
@@ -204,10 +212,8 @@ def kernel_q(pixel: wp.vec2, mean: wp.vec2, cs: float, sn: float, scale: wp.vec2
 @wp.kernel
 def splat_forward(
     means: wp.array(dtype=wp.vec2),
-    angles: wp.array(dtype=float),
-    point_stroke: wp.array(dtype=wp.int32),
-    scales: wp.array(dtype=wp.vec2),
-    opacity: wp.array(dtype=float),
+    conics: wp.array(dtype=wp.vec3),
+    alphas: wp.array(dtype=float),
     tiles_x: int,
     tile_starts: wp.array(dtype=wp.int32),
     tile_counts: wp.array(dtype=wp.int32),
@@ -219,13 +225,17 @@ def splat_forward(
     t = (i // TILE) * tiles_x + j // TILE
     start = tile_starts[t]
     end = wp.min(start + tile_counts[t], pair_kernel.shape[0])
-    pixel = wp.vec2(float(j) + 0.5, float(i) + 0.5)
+    px = float(j) + 0.5
+    py = float(i) + 0.5
     acc = float(0.0)
     for e in range(start, end):
         p = pair_kernel[e]
-        s = point_stroke[p]
-        quv = kernel_q(pixel, means[p], wp.cos(angles[p]), wp.sin(angles[p]), scales[s])
-        acc += opacity[s] * taper(quv[0])
+        m = means[p]
+        c = conics[p]
+        dx = px - m[0]
+        dy = py - m[1]
+        q = c[0] * dx * dx + 2.0 * c[1] * dx * dy + c[2] * dy * dy
+        acc += alphas[p] * taper(q)
     density[i, j] = acc
 
 

@@ -70,6 +70,8 @@ class Binning:
     tiles_x: int
     tile_starts: torch.Tensor  # (T,) int32
     tile_counts: torch.Tensor  # (T,) int32
+    conics: torch.Tensor  # (P, 3) float32 inverse covariances (a, b, c)
+    alphas: torch.Tensor  # (P,) float32 opacity of every kernel (0 = skipped)
     pair_kernel: torch.Tensor  # (capacity,) int32
     pair_tile: torch.Tensor  # (capacity,) int32
     total: torch.Tensor  # (1,) int32, pairs needed (may exceed capacity)
@@ -80,9 +82,11 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
     tiles_x = (width + TILE - 1) // TILE
     tiles_y = (height + TILE - 1) // TILE
     n_tiles = tiles_x * tiles_y
-    inputs = [warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
-              warp_view(scales, wp.vec2), warp_view(opacity), width, height, tiles_x, tiles_y]
     n_points = means.shape[0]
+    conics = torch.empty(n_points, 3, dtype=torch.float32, device=device)
+    alphas = torch.empty(n_points, dtype=torch.float32, device=device)
+    geometry = [warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke), warp_view(scales, wp.vec2)]
+    grid = [width, height, tiles_x, tiles_y]
     while True:
         counts = torch.zeros(n_tiles, dtype=torch.int32, device=device)
         starts = torch.empty_like(counts)
@@ -91,16 +95,18 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
         pair_kernel = torch.empty(capacity.capacity, dtype=torch.int32, device=device)
         pair_tile = torch.empty_like(pair_kernel)
         if n_points:
-            wp.launch(K.bin_count, dim=n_points, inputs=inputs, outputs=[warp_view(counts)])
+            wp.launch(K.bin_count, dim=n_points, inputs=geometry + [warp_view(opacity)] + grid,
+                      outputs=[warp_view(counts), warp_view(conics, wp.vec3), warp_view(alphas)])
         wp.utils.array_scan(warp_view(counts), warp_view(starts), inclusive=False)
         wp.launch(K.bin_total, dim=1, inputs=[warp_view(starts), warp_view(counts)], outputs=[warp_view(total)])
         if n_points:
-            wp.launch(K.bin_emit, dim=n_points, inputs=inputs + [warp_view(starts)],
+            wp.launch(K.bin_emit, dim=n_points,
+                      inputs=geometry + [warp_view(conics, wp.vec3), warp_view(alphas)] + grid + [warp_view(starts)],
                       outputs=[warp_view(cursor), warp_view(pair_kernel), warp_view(pair_tile)])
         check = capacity.wants_check(device)
         capacity.calls += 1
         if not check or not capacity.grow_for(int(total.item())):
-            return Binning(tiles_x, starts, counts, pair_kernel, pair_tile, total)
+            return Binning(tiles_x, starts, counts, conics, alphas, pair_kernel, pair_tile, total)
 
 
 class _SplatDensity(torch.autograd.Function):
@@ -112,8 +118,8 @@ class _SplatDensity(torch.autograd.Function):
         with launch_scope(means.device):
             binning = _bin(means, angles, point_stroke, scales, opacity, height, width, capacity)
             wp.launch(K.splat_forward, dim=(height, width),
-                      inputs=[warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
-                              warp_view(scales, wp.vec2), warp_view(opacity), binning.tiles_x,
+                      inputs=[warp_view(means, wp.vec2), warp_view(binning.conics, wp.vec3),
+                              warp_view(binning.alphas), binning.tiles_x,
                               warp_view(binning.tile_starts), warp_view(binning.tile_counts),
                               warp_view(binning.pair_kernel)],
                       outputs=[warp_view(density)])
@@ -179,3 +185,8 @@ def splat_density(means: torch.Tensor, angles: torch.Tensor, scales: torch.Tenso
 def composite(density: torch.Tensor, background: torch.Tensor, absorption: torch.Tensor) -> torch.Tensor:
     """Subtractive colour: (H, W) density → (H, W, 3) image C = max(b − c·S, 0)."""
     return torch.clamp(background.view(1, 1, 3) - absorption.view(1, 1, 3) * density.unsqueeze(-1), min=0.0)
+
+
+def composite_additive(density: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
+    """Ablation SR: sand as additive light on a black canvas, C = min(k·S, 1) per channel."""
+    return torch.clamp(colour.view(1, 1, 3) * density.unsqueeze(-1), max=1.0)

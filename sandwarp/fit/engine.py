@@ -1,0 +1,183 @@
+"""The optimisation loop: Adan + StepLR over curve-guided Gaussian strokes, with topology."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from pytorch_optimizer import Adan
+
+from sandwarp.fit.config import FitConfig
+from sandwarp.fit.init import SeedRegion, init_strokes
+from sandwarp.fit.losses import background_loss, geometry_loss, reconstruction_loss
+from sandwarp.fit.params import StrokeParams
+from sandwarp.fit.topology import HostStrokes, TopologyReport, apply_topology, remap_optimizer_state
+from sandwarp.splat import PairCapacity, composite, composite_additive, point_strokes, splat_density
+
+LR_MULTIPLIERS = {"means": "lr_means", "angles": "lr_angles", "log_scales": "lr_scales",
+                  "opacity_logits": "lr_opacity"}
+
+
+@dataclass
+class FitStats:
+    """Timings and counts gathered while fitting."""
+
+    seconds_optimising: float = 0.0
+    seconds_topology: float = 0.0
+    iterations_done: int = 0
+    topology: TopologyReport = field(default_factory=TopologyReport)
+    topology_passes: int = 0
+
+
+class Fitter:
+    """Fits strokes to a target image (H, W, 3) on one device.
+
+    Args:
+        target: (H, W, 3) float32 target colours in [0, 1].
+        background, absorption: (3,) light-table and sand colours of the renderer.
+        config: the fit's configuration.
+        device: torch device string.
+        regions: optional seed regions from a plan (None: uniform over the image).
+    """
+
+    def __init__(self, target: np.ndarray, background: np.ndarray, absorption: np.ndarray,
+                 config: FitConfig, device: str, regions: list[SeedRegion] | None = None):
+        self.config = config
+        self.device = torch.device(device)
+        self.height, self.width = target.shape[:2]
+        self.target = torch.as_tensor(target, dtype=torch.float32, device=self.device)
+        self.background_colour = torch.as_tensor(background, dtype=torch.float32, device=self.device)
+        self.absorption = torch.as_tensor(absorption, dtype=torch.float32, device=self.device)
+        self.capacity = PairCapacity()
+        self.iteration = 0
+        self.stats = FitStats()
+        rng = np.random.default_rng(config.seed)
+        init = init_strokes(config, self.height, self.width, rng, regions)
+        self._set_params(StrokeParams.create(**init, unit_px=max(self.height, self.width), device=device))
+        self.optimizer = Adan([{"params": [t], "name": name, "lr": config.lr * getattr(config, LR_MULTIPLIERS[name])}
+                               for name, t in self.params.leaves().items()], lr=config.lr)
+        step = max(1, int(config.lr_step_fraction * config.iterations))
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size=step, gamma=config.lr_gamma)
+
+    def _set_params(self, params: StrokeParams) -> None:
+        self.params = params
+        self.background_mask = torch.as_tensor(params.background, dtype=torch.float32, device=self.device)
+        self.capacity.check_now()
+
+    # -- rendering and loss -------------------------------------------------------------------
+    def render(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(density (H, W), colour (H, W, 3)) of the current strokes, differentiable."""
+        p = self.params
+        density = splat_density(p.means_px(), p.angles, p.scales_px(), p.opacity(), p.offsets,
+                                self.height, self.width, point_stroke=p.point_stroke, capacity=self.capacity)
+        if self.config.additive:
+            return density, composite_additive(density, self.background_colour)
+        return density, composite(density, self.background_colour, self.absorption)
+
+    def loss(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(total loss, reconstruction loss)."""
+        _, image = self.render()
+        rec = reconstruction_loss(image, self.target)
+        total = rec
+        if self.config.curve_guidance:
+            total = total + geometry_loss(self.params, self.config)
+        if self.params.background.any():
+            total = total + background_loss(self.params, self.background_mask, self.config)
+        return total, rec
+
+    # -- optimisation -------------------------------------------------------------------------
+    def step(self) -> torch.Tensor:
+        """One iteration (forward, backward, Adan step, StepLR); returns the reconstruction loss (device)."""
+        t0 = time.perf_counter()
+        self.optimizer.zero_grad(set_to_none=True)
+        total, rec = self.loss()
+        total.backward()
+        self.optimizer.step()
+        self.scheduler.step()
+        with torch.no_grad():  # keep angles in (−π, π] so float32 keeps its precision
+            self.params.angles.copy_(torch.remainder(self.params.angles + math.pi, 2 * math.pi) - math.pi)
+        self.iteration += 1
+        self.stats.iterations_done += 1
+        self.stats.seconds_optimising += time.perf_counter() - t0
+        return rec.detach()
+
+    def topology_due(self) -> bool:
+        cfg = self.config.topology
+        remaining = self.config.iterations - self.iteration
+        return cfg.every > 0 and self.iteration % cfg.every == 0 and remaining > cfg.freeze_last
+
+    def host_strokes(self) -> HostStrokes:
+        h = self.params.host()
+        return HostStrokes(h["means"], h["angles"], h["scales"], h["opacity"], h["offsets"],
+                           self.params.background.copy(), self.params.region.copy())
+
+    def apply_topology(self) -> TopologyReport:
+        """One topology pass; optimiser moments follow their points and strokes."""
+        t0 = time.perf_counter()
+        cfg = self.config.topology
+        phase_end = self.config.iterations - cfg.freeze_last
+        late = self.iteration > phase_end * 2 / 3
+        s, point_src, stroke_src, report = apply_topology(self.host_strokes(), cfg, late)
+        if s.n_strokes == 0:  # a pass that would remove every stroke is skipped
+            return report
+        old = self.params.leaves()
+        new = StrokeParams.create(s.means, s.angles, s.scales, s.opacity, s.offsets, s.background,
+                                  s.region, self.params.unit_px, str(self.device))
+        for name, tensor in new.leaves().items():
+            rows = point_src if name in ("means", "angles") else stroke_src
+            remap_optimizer_state(self.optimizer, old[name], tensor, rows)
+        self._set_params(new)
+        self.stats.topology.add(report)
+        self.stats.topology_passes += 1
+        self.stats.seconds_topology += time.perf_counter() - t0
+        return report
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        p = self.params
+        return {"iteration": self.iteration, "config": self.config.to_dict(),
+                "leaves": {k: v.detach().cpu() for k, v in p.leaves().items()},
+                "offsets": p.offsets.cpu(), "background": p.background, "region": p.region,
+                "unit_px": p.unit_px,
+                "optimizer": _optimizer_state_by_name(self.optimizer),
+                "scheduler": self.scheduler.state_dict(), "capacity": self.capacity.capacity}
+
+    def load_state_dict(self, state: dict) -> None:
+        leaves = state["leaves"]
+        offsets = state["offsets"].to(self.device)
+        params = StrokeParams(**{k: v.to(self.device).requires_grad_() for k, v in leaves.items()},
+                              offsets=offsets, point_stroke=point_strokes(offsets, leaves["means"].shape[0]),
+                              background=np.asarray(state["background"]), region=np.asarray(state["region"]),
+                              unit_px=float(state["unit_px"]))
+        old = self.params.leaves()
+        for name, tensor in params.leaves().items():
+            self.optimizer.state.pop(old[name], None)
+            for group in self.optimizer.param_groups:
+                if group["name"] == name:
+                    group["params"] = [tensor]
+        _load_optimizer_state_by_name(self.optimizer, state["optimizer"], self.device)
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.capacity.capacity = int(state["capacity"])
+        self.iteration = int(state["iteration"])
+        self._set_params(params)
+
+
+def _optimizer_state_by_name(optimizer: torch.optim.Optimizer) -> dict:
+    out = {}
+    for group in optimizer.param_groups:
+        (p,) = group["params"]
+        out[group["name"]] = {"group": {k: v for k, v in group.items() if k != "params"},
+                              "state": {k: (v.detach().cpu() if torch.is_tensor(v) else v)
+                                        for k, v in optimizer.state.get(p, {}).items()}}
+    return out
+
+
+def _load_optimizer_state_by_name(optimizer: torch.optim.Optimizer, saved: dict, device) -> None:
+    for group in optimizer.param_groups:
+        (p,) = group["params"]
+        entry = saved[group["name"]]
+        group.update(entry["group"])
+        optimizer.state[p] = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in entry["state"].items()}

@@ -1,0 +1,93 @@
+"""Initial strokes (METHOD §5): straight curves of K points, seeded uniformly (per region with a plan)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sandwarp.fit.config import FitConfig
+
+
+@dataclass
+class SeedRegion:
+    """Where strokes are seeded: a mask, its share of the strokes and the terms its strokes get.
+
+    Attributes:
+        mask: (H, W) bool.
+        weight: relative number of strokes (e.g. area × detail).
+        background: strokes get the background terms (σ → 15 px, horizontal).
+        region: plan region id recorded on the strokes.
+    """
+
+    mask: np.ndarray
+    weight: float
+    background: bool = False
+    region: int = -1
+
+
+def allocate(weights: np.ndarray, total: int) -> np.ndarray:
+    """Split ``total`` into integer counts ∝ ``weights`` (largest remainder), ≥ 1 each where weight > 0."""
+    w = np.maximum(np.asarray(weights, dtype=np.float64), 0.0)
+    if w.sum() <= 0:
+        return np.zeros(len(w), dtype=np.int64)
+    share = w / w.sum() * total
+    counts = np.floor(share).astype(np.int64)
+    counts[(w > 0) & (counts == 0)] = 1
+    rest = total - counts.sum()
+    if rest > 0:
+        counts[np.argsort(-(share - np.floor(share)))[:rest]] += 1
+    return counts
+
+
+def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Generator,
+                 regions: list[SeedRegion] | None = None) -> dict[str, np.ndarray]:
+    """Initial stroke arrays: means (P,2) px, angles (P,), scales (N,2) px, opacity (N,),
+    offsets (N+1,), background (N,) bool, region (N,) int32.
+
+    Every curve is a straight run of ``config.points`` points, ``init_length_fraction`` of the
+    long side long, centred on a seed drawn uniformly from its region (the whole image without
+    a plan), in a random direction (horizontal for background regions), clipped to the image.
+    Without curve guidance (ablation CG) every point becomes a one-point stroke.
+    """
+    long_side = max(height, width)
+    if regions is None:
+        regions = [SeedRegion(np.ones((height, width), dtype=bool), 1.0)]
+    counts = allocate([r.weight for r in regions], config.strokes)
+    k = config.points
+    length = config.init_length_fraction * long_side
+    sigma = config.init_scale_px * long_side / 512.0
+    t = np.linspace(-0.5, 0.5, k) if k > 1 else np.zeros(1)
+    means, angles, background, region, scales = [], [], [], [], []
+    for reg, n in zip(regions, counts):
+        if n == 0:
+            continue
+        ys, xs = np.nonzero(reg.mask)
+        pick = rng.integers(0, len(xs), size=n)
+        seeds = np.stack([xs[pick], ys[pick]], axis=1) + rng.random((n, 2))
+        phi = np.zeros(n) if reg.background else rng.uniform(0, np.pi, size=n)
+        direction = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        seg = length if not reg.background else 2.0 * length
+        pts = seeds[:, None, :] + t[None, :, None] * seg * direction[:, None, :]
+        means.append(pts.reshape(-1, 2))
+        angles.append(np.repeat(phi, k))
+        # background strokes start at half the radius their term pulls them toward
+        s = 0.5 * config.background_radius_px * long_side / 512.0 if reg.background else sigma
+        scales.append(np.full((n, 2), s))
+        background.append(np.full(n, reg.background))
+        region.append(np.full(n, reg.region))
+    means = np.concatenate(means)
+    np.clip(means, [0.0, 0.0], [width, height], out=means)
+    angles = np.concatenate(angles)
+    scales = np.concatenate(scales)
+    background = np.concatenate(background)
+    region = np.concatenate(region).astype(np.int32)
+    if not config.curve_guidance:
+        scales = np.repeat(scales, k, axis=0)
+        background, region = np.repeat(background, k), np.repeat(region, k)
+        k = 1
+    n_total = len(means) // k
+    return {"means": means.astype(np.float32), "angles": angles.astype(np.float32),
+            "scales": scales.astype(np.float32), "opacity": np.full(n_total, config.init_opacity, np.float32),
+            "offsets": (np.arange(n_total + 1) * k).astype(np.int32), "background": background,
+            "region": region}

@@ -1,0 +1,216 @@
+"""Dynamic stroke topology (METHOD §5): prune, point merge, split, stroke merge.
+
+Each operation works on host arrays and also returns, for every new point and stroke, the
+row it came from (``point_src``, ``stroke_src``), so the optimiser's moments follow the
+parameters they belong to (``remap_optimizer_state``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from sandwarp.fit.config import TopologyConfig
+
+
+@dataclass
+class HostStrokes:
+    """Activated stroke values on the host (px, rad, σ px, α) plus per-stroke attributes."""
+
+    means: np.ndarray  # (P, 2)
+    angles: np.ndarray  # (P,)
+    scales: np.ndarray  # (N, 2)
+    opacity: np.ndarray  # (N,)
+    offsets: np.ndarray  # (N+1,)
+    background: np.ndarray  # (N,) bool
+    region: np.ndarray  # (N,) int32
+
+    @property
+    def n_strokes(self) -> int:
+        return len(self.offsets) - 1
+
+    def point_stroke(self) -> np.ndarray:
+        return np.repeat(np.arange(self.n_strokes), np.diff(self.offsets))
+
+    def select(self, point_src: np.ndarray, offsets: np.ndarray, stroke_src: np.ndarray) -> "HostStrokes":
+        """Strokes rebuilt from source rows (points ``point_src`` grouped by ``offsets``)."""
+        return HostStrokes(self.means[point_src], self.angles[point_src], self.scales[stroke_src],
+                           self.opacity[stroke_src], offsets.astype(np.int32), self.background[stroke_src],
+                           self.region[stroke_src])
+
+
+@dataclass
+class TopologyReport:
+    """What one pass did (counts)."""
+
+    pruned: int = 0
+    points_merged: int = 0
+    splits: int = 0
+    strokes_merged: int = 0
+
+    def add(self, other: "TopologyReport") -> None:
+        for k in vars(self):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
+
+def _identity(s: HostStrokes) -> tuple[np.ndarray, np.ndarray]:
+    return np.arange(len(s.means)), np.arange(s.n_strokes)
+
+
+def prune(s: HostStrokes, opacity_min: float, radius_min_px: float):
+    """Remove strokes with α < opacity_min or cut-off radius 3σ_long < radius_min_px."""
+    keep = (s.opacity >= opacity_min) & (3.0 * s.scales.max(axis=1) >= radius_min_px)
+    stroke_src = np.flatnonzero(keep)
+    lengths = np.diff(s.offsets)[stroke_src]
+    point_src = np.concatenate([np.arange(s.offsets[i], s.offsets[i + 1]) for i in stroke_src]) \
+        if len(stroke_src) else np.zeros(0, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    return s.select(point_src, offsets, stroke_src), point_src, stroke_src, int((~keep).sum())
+
+
+def _gaps(s: HostStrokes) -> tuple[np.ndarray, np.ndarray]:
+    """Distances between consecutive points, and whether the pair lies in one stroke."""
+    gaps = np.linalg.norm(np.diff(s.means, axis=0), axis=1)
+    same = np.ones(len(gaps), dtype=bool)
+    same[s.offsets[1:-1] - 1] = False
+    return gaps, same
+
+
+def merge_points(s: HostStrokes, min_gap_px: float):
+    """Merge adjacent points of a stroke closer than ``min_gap_px`` into their midpoint."""
+    if len(s.means) < 2:
+        return s, *_identity(s), 0
+    gaps, same = _gaps(s)
+    close = np.flatnonzero(same & (gaps < min_gap_px))
+    if len(close) == 0:
+        return s, *_identity(s), 0
+    drop = np.zeros(len(s.means), dtype=bool)
+    means = s.means.copy()
+    for k in close:  # greedy along the curve: a point merges into the previous kept point
+        if not drop[k]:
+            drop[k + 1] = True
+            means[k] = 0.5 * (means[k] + means[k + 1])
+    point_src = np.flatnonzero(~drop)
+    lengths = np.add.reduceat((~drop).astype(np.int64), s.offsets[:-1])
+    out = s.select(point_src, np.concatenate([[0], np.cumsum(lengths)]), np.arange(s.n_strokes))
+    out.means = means[point_src]
+    return out, point_src, np.arange(s.n_strokes), int(drop.sum())
+
+
+def split_strokes(s: HostStrokes, factor: float):
+    """Cut strokes where adjacent points are farther apart than ``factor`` × σ_long."""
+    if len(s.means) < 2:
+        return s, *_identity(s), 0
+    gaps, same = _gaps(s)
+    limit = factor * s.scales.max(axis=1)[s.point_stroke()[:-1]]
+    cuts = np.flatnonzero(same & (gaps > limit)) + 1
+    if len(cuts) == 0:
+        return s, *_identity(s), 0
+    offsets = np.union1d(s.offsets, cuts)
+    stroke_src = s.point_stroke()[offsets[:-1]]
+    return s.select(np.arange(len(s.means)), offsets, stroke_src), np.arange(len(s.means)), stroke_src, len(cuts)
+
+
+def _end_tangents(s: HostStrokes) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit tangents at heads and tails, (N, 2) each (one-point strokes: their axis)."""
+    start, end = s.offsets[:-1], s.offsets[1:] - 1
+    axis = np.stack([np.cos(s.angles[start]), np.sin(s.angles[start])], axis=1)
+    single = end == start
+    nxt = np.where(single, start, start + 1)
+    prv = np.where(single, end, end - 1)
+    head = s.means[start] - s.means[nxt]
+    tail = s.means[end] - s.means[prv]
+    head[single], tail[single] = -axis[single], axis[single]
+    norm = lambda v: v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)  # noqa: E731
+    return norm(head), norm(tail)
+
+
+def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
+    """Join strokes whose endpoints meet (< merge_endpoint_px) with similar attributes.
+
+    Stroke i's end that meets stroke j's end must point on into j (outward tangents opposed,
+    cosine ≤ −merge_cos); scales agree within merge_scale_ratio, opacities within
+    merge_opacity_diff; same region and background flag; at most merge_max_points points.
+    The joined stroke takes length-weighted mean scale and opacity.
+    """
+    n = s.n_strokes
+    if n < 2:
+        return s, *_identity(s), 0
+    s = replace(s, scales=s.scales.copy(), opacity=s.opacity.copy())
+    start, end = s.offsets[:-1], s.offsets[1:] - 1
+    ends = np.concatenate([s.means[start], s.means[end]])  # rows 0..n-1 heads, n..2n-1 tails
+    head_t, tail_t = _end_tangents(s)
+    tangents = np.concatenate([head_t, tail_t])
+    pairs = cKDTree(ends).query_pairs(cfg.merge_endpoint_px, output_type="ndarray")
+    if len(pairs) == 0:
+        return s, *_identity(s), 0
+    a, b = pairs[:, 0], pairs[:, 1]
+    i, j = a % n, b % n
+    lengths = np.diff(s.offsets)
+    ratio = np.maximum(s.scales[i], s.scales[j]) / np.minimum(s.scales[i], s.scales[j])
+    ok = ((i != j) & (np.sum(tangents[a] * tangents[b], axis=1) <= -cfg.merge_cos)
+          & np.all(ratio <= cfg.merge_scale_ratio, axis=1)
+          & (np.abs(s.opacity[i] - s.opacity[j]) <= cfg.merge_opacity_diff)
+          & (s.region[i] == s.region[j]) & (s.background[i] == s.background[j])
+          & (lengths[i] + lengths[j] <= cfg.merge_max_points))
+    a, b = a[ok], b[ok]
+    order = np.argsort(np.linalg.norm(ends[a] - ends[b], axis=1), kind="stable")
+    used = np.zeros(n, dtype=bool)
+    joins: dict[int, list[int]] = {}  # first stroke → [point indices of the joined curve]
+    absorbed = np.zeros(n, dtype=bool)
+    for k in order:
+        ea, eb = int(a[k]), int(b[k])
+        si, sj = ea % n, eb % n
+        if used[si] or used[sj]:
+            continue
+        used[si] = used[sj] = True
+        pi = np.arange(s.offsets[si], s.offsets[si + 1])
+        pj = np.arange(s.offsets[sj], s.offsets[sj + 1])
+        first = pi if ea >= n else pi[::-1]  # end on the meeting point
+        second = pj if eb < n else pj[::-1]  # start at the meeting point
+        joins[si] = np.concatenate([first, second])
+        absorbed[sj] = True
+        wi, wj = lengths[si], lengths[sj]
+        s.scales[si] = (wi * s.scales[si] + wj * s.scales[sj]) / (wi + wj)
+        s.opacity[si] = (wi * s.opacity[si] + wj * s.opacity[sj]) / (wi + wj)
+    if not joins:
+        return s, *_identity(s), 0
+    stroke_src = np.flatnonzero(~absorbed)
+    chunks = [joins.get(int(t), np.arange(s.offsets[t], s.offsets[t + 1])) for t in stroke_src]
+    point_src = np.concatenate(chunks)
+    offsets = np.concatenate([[0], np.cumsum([len(c) for c in chunks])])
+    return s.select(point_src, offsets, stroke_src), point_src, stroke_src, len(joins)
+
+
+def apply_topology(s: HostStrokes, cfg: TopologyConfig, late: bool):
+    """One topology pass; returns (strokes, point_src, stroke_src, report) composed over all ops."""
+    point_src, stroke_src = _identity(s)
+    report = TopologyReport()
+    opacity_min = cfg.prune_opacity * (cfg.late_prune_factor if late else 1.0)
+    s, ps, ss, report.pruned = prune(s, opacity_min, cfg.prune_radius_px)
+    point_src, stroke_src = point_src[ps], stroke_src[ss]
+    s, ps, ss, report.points_merged = merge_points(s, cfg.point_merge_px)
+    point_src, stroke_src = point_src[ps], stroke_src[ss]
+    if cfg.split:
+        s, ps, ss, report.splits = split_strokes(s, cfg.split_factor)
+        point_src, stroke_src = point_src[ps], stroke_src[ss]
+    if cfg.merge:
+        s, ps, ss, report.strokes_merged = merge_strokes(s, cfg)
+        point_src, stroke_src = point_src[ps], stroke_src[ss]
+    return s, point_src, stroke_src, report
+
+
+def remap_optimizer_state(optimizer: torch.optim.Optimizer, old: torch.Tensor, new: torch.Tensor,
+                          rows: np.ndarray) -> None:
+    """Move ``old``'s per-element state onto ``new``, row r of new taking row ``rows[r]`` of old."""
+    state = optimizer.state.pop(old, None)
+    for group in optimizer.param_groups:
+        group["params"] = [new if p is old else p for p in group["params"]]
+    if state is None:
+        return
+    index = torch.as_tensor(rows, dtype=torch.long, device=new.device)
+    optimizer.state[new] = {k: (v[index].clone() if torch.is_tensor(v) and v.shape == old.shape else v)
+                            for k, v in state.items()}
