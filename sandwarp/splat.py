@@ -28,14 +28,15 @@ class PairCapacity:
     On the CPU the needed count is read after every binning (reading is free there), so every
     splat is exact.  On CUDA it is read every ``check_every`` calls, and on request
     (``check_now``, e.g. after a topology change), to keep host synchronisation out of the
-    iterations; ``dropped_calls`` counts calls whose pair list overflowed before it grew.
+    iterations; ``late_growths`` counts periodic checks that found the list too small (the
+    calls since the previous check may have dropped pairs; the checked call itself is redone).
     """
 
     capacity: int = 1 << 16
     headroom: float = 1.5
     check_every: int = 16
     calls: int = 0
-    dropped_calls: int = 0
+    late_growths: int = 0
     force_check: bool = field(default=False, repr=False)
 
     def check_now(self) -> None:
@@ -44,11 +45,13 @@ class PairCapacity:
     def wants_check(self, device: torch.device) -> bool:
         return device.type == "cpu" or self.force_check or self.calls % self.check_every == 0
 
-    def grow_for(self, needed: int) -> bool:
+    def grow_for(self, needed: int, device: torch.device) -> bool:
         """Record ``needed`` pairs; return True if the list was too small (and grow it)."""
-        self.force_check = False
+        forced, self.force_check = self.force_check, False
         if needed <= self.capacity:
             return False
+        if device.type != "cpu" and not forced:
+            self.late_growths += 1
         self.capacity = int(needed * self.headroom) + 1024
         return True
 
@@ -105,7 +108,7 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
                       outputs=[warp_view(cursor), warp_view(pair_kernel), warp_view(pair_tile)])
         check = capacity.wants_check(device)
         capacity.calls += 1
-        if not check or not capacity.grow_for(int(total.item())):
+        if not check or not capacity.grow_for(int(total.item()), device):
             return Binning(tiles_x, starts, counts, conics, alphas, pair_kernel, pair_tile, total)
 
 

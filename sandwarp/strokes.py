@@ -146,3 +146,19 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
     if require_order and sorted(strokes.order.tolist()) != list(range(n)):
         raise SandwarpError(f"{path}: order is not a permutation of the strokes")
     return strokes
+
+
+def coherent_fraction(strokes: Strokes, factor: float = 2.0) -> float:
+    """Fraction of strokes whose every pair of neighbouring points is closer than ``factor`` × σ_long.
+
+    One-point strokes count as coherent. This is the "strokes stay strokes" figure of fit.json.
+    """
+    if strokes.n_strokes == 0:
+        return 1.0
+    gaps = np.linalg.norm(np.diff(strokes.means, axis=0), axis=1)
+    point_stroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    same = point_stroke[:-1] == point_stroke[1:]
+    limit = factor * strokes.scales.max(axis=1)[point_stroke[:-1]]
+    broken = np.zeros(strokes.n_strokes, dtype=bool)
+    np.logical_or.at(broken, point_stroke[:-1][same], gaps[same] >= limit[same])
+    return float(1.0 - broken.mean())

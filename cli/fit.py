@@ -1,0 +1,35 @@
+"""``sandwarp fit IMAGE -o OUT_DIR``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from sandwarp.cli.options import device_and_preset, echo_outputs, fit_config_from_options, fit_options, writable_dir
+from sandwarp.fit.api import fit_image
+
+
+@click.command()
+@click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder: strokes.npz, target.png, reconstruction.png, fit.json (and checkpoint.pt).")
+@fit_options
+@click.option("--resume", is_flag=True, help="Continue from OUT_DIR/checkpoint.pt (left by Ctrl-C, a crash or a finished fit).")
+def fit(image, out_dir, preset, iterations, strokes, points, size, device, seed, no_curve_guidance,
+        additive, no_stroke_merge, no_stroke_split, resume):
+    """Fit curve-guided Gaussian sand strokes to IMAGE."""
+    writable_dir(out_dir)
+    device, preset = device_and_preset(device, preset)
+    config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
+                                     additive, no_stroke_merge, no_stroke_split)
+    try:
+        result = fit_image(image, out_dir, config, device, resume=resume)
+    except KeyboardInterrupt:
+        click.echo(f"Interrupted: checkpoint in {out_dir / 'checkpoint.pt'}; continue with --resume.", err=True)
+        raise
+    m = result.summary
+    click.echo(f"fit: {m['strokes']} strokes, {m['kernels']} kernels, PSNR {m['metrics']['psnr']:.2f} dB, "
+               f"SSIM {m['metrics']['ssim']:.3f}, {m['timings']['fit_s']:.1f} s")
+    echo_outputs(strokes=out_dir / "strokes.npz", target=out_dir / "target.png",
+                 reconstruction=out_dir / "reconstruction.png", report=out_dir / "fit.json")

@@ -1,0 +1,74 @@
+"""Options shared by several commands (fit's options are also run's)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import click
+
+from sandwarp.errors import SandwarpError
+from sandwarp.fit.config import PRESETS, preset_config
+from sandwarp.warp_bridge import resolve_device
+
+FIT_OPTIONS = [
+    click.option("--preset", type=click.Choice(sorted(PRESETS)), default=None,
+                 help="paper: 700 strokes × 20 points, 10,000 iterations at 512 px; preview: minutes on a CPU. "
+                      "Default: paper on a GPU, preview on a CPU."),
+    click.option("--iterations", type=click.IntRange(1, 1_000_000), default=None, help="Optimisation steps."),
+    click.option("--strokes", type=click.IntRange(1, 200_000), default=None, help="Initial number of curves."),
+    click.option("--points", type=click.IntRange(1, 500), default=None, help="Gaussian points per curve."),
+    click.option("--size", type=click.IntRange(16, 8192), default=None, help="Long side of the fit, px."),
+    click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N]."),
+    click.option("--seed", type=int, default=None, help="Random seed of the initialisation."),
+    click.option("--no-curve-guidance", is_flag=True,
+                 help="Ablation CG: every kernel its own stroke; no shared scale/opacity, spring or smoothness."),
+    click.option("--additive", is_flag=True,
+                 help="Ablation SR: additive light on a dark canvas instead of subtractive absorption."),
+    click.option("--no-stroke-merge", is_flag=True, help="Ablation SM: no stroke merging."),
+    click.option("--no-stroke-split", is_flag=True, help="Ablation SS: no stroke splitting."),
+]
+
+
+def fit_options(command):
+    """Decorate a command with the fit options above."""
+    for option in reversed(FIT_OPTIONS):
+        command = option(command)
+    return command
+
+
+def device_and_preset(device: str, preset: str | None) -> tuple[str, str]:
+    """Resolve ``--device`` and the default preset, saying which were taken."""
+    try:
+        resolved = resolve_device(device)
+    except ValueError as exc:
+        raise SandwarpError(str(exc)) from None
+    chosen = preset or ("paper" if resolved.startswith("cuda") else "preview")
+    click.echo(f"device: {resolved}; preset: {chosen}{'' if preset else ' (default for this device)'}", err=True)
+    return resolved, chosen
+
+
+def fit_config_from_options(preset: str, iterations, strokes, points, size, seed, no_curve_guidance,
+                            additive, no_stroke_merge, no_stroke_split):
+    """The preset with the command-line overrides applied."""
+    config = preset_config(preset, iterations=iterations, strokes=strokes, points=points, size=size, seed=seed)
+    topology = replace(config.topology, merge=not no_stroke_merge and not no_curve_guidance,
+                       split=not no_stroke_split and not no_curve_guidance)
+    return replace(config, curve_guidance=not no_curve_guidance, additive=additive, topology=topology)
+
+
+def writable_dir(path) -> None:
+    """Refuse an output folder that cannot be created or written, before any work."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise SandwarpError(f"output {p} exists and is not a folder")
+    parent = p if p.exists() else next((a for a in p.absolute().parents if a.exists()), None)
+    if parent is None or not os.access(parent, os.W_OK):
+        raise SandwarpError(f"cannot write to {p}")
+
+
+def echo_outputs(**paths) -> None:
+    for name, path in paths.items():
+        click.echo(f"{name:>15}: {path}")
+

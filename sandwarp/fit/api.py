@@ -1,0 +1,152 @@
+"""``fit_image``: image → stylized target → fitted strokes and the files of ``sandwarp fit``."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+from tqdm import tqdm
+
+from sandwarp.atomic import atomic_dir
+from sandwarp.errors import SandwarpError
+from sandwarp.fit.checkpoint import load_checkpoint, save_checkpoint, target_digest
+from sandwarp.fit.config import FitConfig
+from sandwarp.fit.engine import Fitter
+from sandwarp.fit.init import SeedRegion
+from sandwarp.images import load_image, save_png
+from sandwarp.stylize import ABSORPTION, LIGHT_TABLE, StyleConfig, stylize
+from sandwarp.strokes import Strokes, coherent_fraction, save_strokes
+
+
+@dataclass
+class FitResult:
+    """What a fit produced: the strokes, the target and its rendering, and the summary of fit.json."""
+
+    strokes: Strokes
+    target: np.ndarray  # (H, W, 3)
+    reconstruction: np.ndarray  # (H, W, 3)
+    summary: dict
+
+
+def prepare_target(image_path: str | Path, size: int, style: StyleConfig = StyleConfig()):
+    """(photograph at fit size (H, W, 3), stylized target (H, W, 3)); larger images are downscaled."""
+    rgb = load_image(image_path, max_side=size)
+    return rgb, stylize(rgb, LIGHT_TABLE, ABSORPTION, style)
+
+
+def image_quality(reconstruction: np.ndarray, target: np.ndarray) -> dict:
+    """PSNR (dB) and SSIM of a reconstruction against its target, colours in [0, 1]."""
+    return {"psnr": float(peak_signal_noise_ratio(target, reconstruction, data_range=1.0)),
+            "ssim": float(structural_similarity(target, reconstruction, channel_axis=2, data_range=1.0))}
+
+
+def run_fitter(fitter: Fitter, progress: bool = True, on_checkpoint: Callable[[Fitter], None] | None = None) -> None:
+    """Iterate until ``config.iterations``: steps, topology passes, periodic checkpoints, a progress bar."""
+    cfg = fitter.config
+    bar = tqdm(total=cfg.iterations, initial=fitter.iteration, disable=not progress, unit="it",
+               desc="fit", dynamic_ncols=True, leave=False)
+    try:
+        while fitter.iteration < cfg.iterations:
+            rec = fitter.step()
+            if fitter.topology_due():
+                fitter.apply_topology()
+            if on_checkpoint is not None and fitter.iteration % cfg.checkpoint_every == 0:
+                on_checkpoint(fitter)
+            bar.update(1)
+            if progress and (fitter.iteration % 25 == 0 or fitter.iteration == cfg.iterations):
+                bar.set_postfix(psnr=f"{-10 * np.log10(max(float(rec), 1e-12)):.2f}",
+                                strokes=fitter.params.n_strokes, refresh=False)
+    finally:
+        bar.close()
+
+
+def fitter_strokes(fitter: Fitter, meta: dict) -> Strokes:
+    """The fitter's current strokes as a ``Strokes`` (order = index order, regions from the seeds)."""
+    h = fitter.params.host()
+    n = len(h["opacity"])
+    background = fitter.params.background
+    return Strokes(height=fitter.height, width=fitter.width, background=LIGHT_TABLE.copy(),
+                   absorption=ABSORPTION.copy(), offsets=h["offsets"].astype(np.int32),
+                   means=h["means"], angles=h["angles"], scales=h["scales"], opacity=h["opacity"],
+                   region=fitter.params.region.copy(), layer=np.where(background, 0, 1).astype(np.int32),
+                   order=np.arange(n, dtype=np.int32), meta=meta)
+
+
+def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, device: str,
+              regions: list[SeedRegion] | None = None, resume: bool = False, progress: bool = True,
+              finalize: Callable[[Strokes], Strokes] | None = None) -> FitResult:
+    """Fit strokes to ``image_path`` and write strokes.npz, target.png, reconstruction.png, fit.json.
+
+    Args:
+        image_path: any image Pillow reads (16-bit, grey, RGBA, palette; large ones downscaled).
+        out_dir: output folder; it also holds ``checkpoint.pt`` while (and after) fitting.
+        config: the fit configuration (``config.size`` is the long side of the fit).
+        device: torch device string (cpu or cuda:N).
+        regions: seed regions from a plan (None: uniform).
+        resume: continue from ``out_dir/checkpoint.pt``.
+        finalize: called on the fitted strokes before writing (stroke classifier, drawing order).
+
+    Ctrl-C (KeyboardInterrupt) or a crash saves a checkpoint first, then propagates.
+    """
+    out_dir = Path(out_dir)
+    t_start = time.perf_counter()
+    photo, target = prepare_target(image_path, config.size)
+    digest = target_digest(target)
+    fitter = Fitter(target, LIGHT_TABLE, ABSORPTION, config, device, regions)
+    if resume:
+        state = load_checkpoint(out_dir, digest)
+        saved = FitConfig.from_dict(state["config"])
+        if replace(saved, iterations=config.iterations) != config:
+            raise SandwarpError("--resume: the checkpoint was made with other fit options "
+                                "(only --iterations may change)")
+        fitter.load_state_dict(state)
+
+    def checkpoint(f: Fitter) -> None:
+        save_checkpoint(out_dir, f.state_dict(), digest)
+
+    t_fit = time.perf_counter()
+    try:
+        run_fitter(fitter, progress, on_checkpoint=checkpoint)
+    except BaseException:
+        if fitter.stats.iterations_done:
+            checkpoint(fitter)
+        raise
+    if fitter.device.type == "cuda":
+        torch.cuda.synchronize(fitter.device)
+    seconds_fit = time.perf_counter() - t_fit
+    checkpoint(fitter)
+
+    with torch.no_grad():
+        reconstruction = fitter.render()[1].cpu().numpy()
+    quality = image_quality(reconstruction, target)
+    summary = {
+        "format": "sandwarp.fit/1",
+        "source": str(image_path), "device": str(fitter.device), "config": config.to_dict(),
+        "size": [fitter.height, fitter.width],
+        "metrics": quality,
+        "strokes": fitter.params.n_strokes, "kernels": fitter.params.n_points,
+        "timings": {"total_s": None, "fit_s": seconds_fit, "iterations": fitter.stats.iterations_done,
+                    "ms_per_iteration": 1000 * fitter.stats.seconds_optimising / max(fitter.stats.iterations_done, 1),
+                    "topology_s": fitter.stats.seconds_topology},
+        "topology": {**vars(fitter.stats.topology), "passes": fitter.stats.topology_passes},
+        "binning": {"pair_capacity": fitter.capacity.capacity, "late_growths": fitter.capacity.late_growths},
+    }
+    strokes = fitter_strokes(fitter, meta={"source": str(image_path), "config": config.to_dict(),
+                                           "metrics": quality})
+    if finalize is not None:
+        strokes = finalize(strokes)
+    summary["coherent_fraction"] = coherent_fraction(strokes)
+    summary["timings"]["total_s"] = time.perf_counter() - t_start
+    strokes.meta["coherent_fraction"] = summary["coherent_fraction"]
+    with atomic_dir(out_dir) as tmp:
+        save_strokes(tmp / "strokes.npz", strokes)
+        save_png(tmp / "target.png", target)
+        save_png(tmp / "reconstruction.png", reconstruction)
+        (tmp / "fit.json").write_text(json.dumps(summary, indent=2))
+    return FitResult(strokes, target, reconstruction, summary)
