@@ -20,9 +20,10 @@ def app() -> None:
 
 
 def _register() -> None:
+    from sandwarp.cli.evaluate import evaluate
     from sandwarp.cli.fit import fit
 
-    for command in (fit,):
+    for command in (fit, evaluate):
         app.add_command(command)
 
 

@@ -1,0 +1,113 @@
+"""Scoring one generated process against its target image (and optionally a reference process)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sandwarp.errors import SandwarpError
+from sandwarp.metrics.image import psnr, ssim
+from sandwarp.metrics.perceptual import LPIPS, InceptionFeatures, patch_fid
+from sandwarp.metrics.process import WEIGHT_FREE_DISTANCE, as_float_frame, ddc, distance_curve, one_minus_ssim
+from sandwarp.metrics.texture import gtc
+
+ASPECT_TOLERANCE = 0.01
+
+Progress = Callable[[Iterable, str], Iterable]
+"""Wraps an iterable with a progress display, given a short description (e.g. tqdm)."""
+
+
+@dataclass
+class Evaluation:
+    """Scores of one process. ``final``: psnr (dB), ssim, gtc, lpips of the last frame vs the
+    target (None = skipped); ``curve``/``reference_curve``: (T,) distances to the own last frame
+    under ``distance``; ``skipped``: metric → why it did not run."""
+
+    frames: int
+    height: int
+    width: int
+    distance: str
+    curve: np.ndarray
+    final: dict[str, float | None]
+    ddc: float | None = None
+    fid: float | None = None
+    reference_curve: np.ndarray | None = None
+    target_resized: bool = False
+    skipped: dict[str, str] = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """The ``sandwarp evaluate --json`` document."""
+        return {"final": {k: self.final[k] for k in ("psnr", "ssim", "gtc", "lpips")},
+                "process": {"ddc": self.ddc, "distance": self.distance},
+                "frames": self.frames,
+                "skipped": list(self.skipped)}
+
+
+def match_target(target: np.ndarray, height: int, width: int) -> tuple[np.ndarray, bool]:
+    """The (H, W, 3) target at the frames' size: resized when the aspect ratios agree within 1 %.
+
+    Returns (target, resized). Raises SandwarpError when the aspect ratios differ more.
+    """
+    th, tw = target.shape[:2]
+    if (th, tw) == (height, width):
+        return target, False
+    mismatch = abs((tw / th) / (width / height) - 1.0)
+    if mismatch > ASPECT_TOLERANCE:
+        raise SandwarpError(f"target is {tw}x{th} but the process frames are {width}x{height}: "
+                            f"aspect ratios differ by {100 * mismatch:.1f}% (more than 1%)")
+    import cv2
+
+    interp = cv2.INTER_AREA if th > height else cv2.INTER_CUBIC
+    resized = cv2.resize(np.ascontiguousarray(target, dtype=np.float32), (width, height), interpolation=interp)
+    return np.clip(resized, 0.0, 1.0), True
+
+
+def evaluate_process(frames: np.ndarray, target: np.ndarray, reference: np.ndarray | None = None,
+                     lpips: LPIPS | None = None, inception: InceptionFeatures | None = None,
+                     progress: Progress | None = None) -> Evaluation:
+    """Score a process.
+
+    Args:
+        frames: (T, H, W, 3) uint8 (or float [0, 1]) frames of the generated process, T ≥ 2.
+        target: (H', W', 3) float [0, 1] target image (resized to H×W by ``match_target``).
+        reference: optional (T', H'', W'', 3) frames of a reference process (any size): DDC.
+        lpips: LPIPS network; with it LPIPS is scored and is also the curves' distance, without it
+            the curves use ``1 − SSIM``.
+        inception: Inception network; with it the patch FID of the last frame vs the target.
+        progress: optional progress wrapper for the per-frame loops.
+    """
+    if len(frames) < 2:
+        raise SandwarpError(f"a process needs at least 2 frames, got {len(frames)}")
+    height, width = frames.shape[1:3]
+    target, resized = match_target(target, height, width)
+    final = as_float_frame(frames[-1])
+    skipped: dict[str, str] = {}
+    scores: dict[str, float | None] = {"psnr": psnr(final, target), "ssim": ssim(final, target),
+                                       "gtc": gtc(final, target), "lpips": None}
+    if lpips is not None:
+        scores["lpips"] = lpips.distance(final, target)
+        against, distance = lpips.against, "lpips"
+    else:
+        skipped["lpips"] = "no LPIPS weights given"
+        against, distance = one_minus_ssim, WEIGHT_FREE_DISTANCE
+    fid_value = None
+    if inception is not None:
+        fid_value = patch_fid(final, target, inception)
+    else:
+        skipped["fid"] = "no Inception weights given"
+
+    def wrap(desc):
+        return (lambda it: progress(it, desc)) if progress is not None else None
+
+    curve = distance_curve(frames, against, progress=wrap("process curve"))
+    reference_curve = ddc_value = None
+    if reference is not None:
+        reference_curve = distance_curve(reference, against, progress=wrap("reference curve"))
+        ddc_value = ddc(curve, reference_curve)
+    else:
+        skipped["ddc"] = "no reference process given"
+    return Evaluation(frames=len(frames), height=height, width=width, distance=distance, curve=curve,
+                      final=scores, ddc=ddc_value, fid=fid_value, reference_curve=reference_curve,
+                      target_resized=resized, skipped=skipped)

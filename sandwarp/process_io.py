@@ -1,0 +1,77 @@
+"""Reading a PROCESS: a video file (decoded by ffmpeg through imageio) or a folder of frame PNGs."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from sandwarp.errors import SandwarpError
+from sandwarp.images import load_image, to_uint8
+
+
+def natural_key(name: str) -> list:
+    """Sort key comparing digit runs as numbers: frame2.png < frame10.png."""
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
+def read_process(path: str | os.PathLike) -> np.ndarray:
+    """All frames of a process as a (T, H, W, 3) uint8 array, in time order.
+
+    A folder is read as its ``*.png`` files (any case) in natural name order (digit runs compared
+    as numbers, so zero-padded and unpadded numbering both work); anything else is decoded as a
+    video (mp4, gif, webm, … whatever ffmpeg reads).
+
+    Raises:
+        SandwarpError: missing path, a folder without PNGs, an undecodable or empty video, frames
+            of different sizes.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _read_png_folder(path)
+    if path.is_file():
+        return _read_video(path)
+    raise SandwarpError(f"process not found: {path}")
+
+
+def _read_png_folder(folder: Path) -> np.ndarray:
+    files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() == ".png"),
+                   key=lambda p: natural_key(p.name))
+    if not files:
+        raise SandwarpError(f"no PNG frames in folder {folder}")
+    frames = []
+    for f in files:
+        frame = to_uint8(load_image(f))
+        if frames and frame.shape != frames[0].shape:
+            raise SandwarpError(f"frame {f.name} is {frame.shape[1]}x{frame.shape[0]}, but "
+                                f"{files[0].name} is {frames[0].shape[1]}x{frames[0].shape[0]}")
+        frames.append(frame)
+    return np.stack(frames)
+
+
+def _read_video(path: Path) -> np.ndarray:
+    import imageio.v2 as imageio
+
+    if path.stat().st_size == 0:
+        raise SandwarpError(f"video file is empty: {path}")
+    frames = []
+    try:
+        with imageio.get_reader(path, format="FFMPEG") as reader:
+            for frame in reader:
+                frame = np.asarray(frame)
+                if frame.ndim == 2:
+                    frame = np.repeat(frame[..., None], 3, axis=2)
+                frame = frame[..., :3].astype(np.uint8)
+                if frames and frame.shape != frames[0].shape:
+                    raise SandwarpError(f"video {path} changes frame size at frame {len(frames)}")
+                frames.append(frame)
+    except SandwarpError:
+        raise
+    except Exception as exc:  # ffmpeg/imageio raise OSError, RuntimeError, ValueError, IndexError …
+        message = str(exc).strip().splitlines()
+        raise SandwarpError(f"cannot decode video {path}: {message[0] if message else type(exc).__name__}") from None
+    if not frames:
+        raise SandwarpError(f"video {path} has no frames")
+    return np.stack(frames)
