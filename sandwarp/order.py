@@ -1,0 +1,136 @@
+"""Drawing order (METHOD §6): regions in plan order, coarse before fine, the hand moving on.
+
+1. Groups: strokes of a plan region are drawn when the plan draws that region (its ``order``);
+   strokes with region −1 are grouped by layer and drawn right after the last planned region
+   of the same or a lower layer.  Without a plan, groups are sorted by (layer, region id).
+2. Inside a group, strokes are cut into coarse-to-fine bands by size (the geometric-mean σ,
+   √(σ_x σ_y), in px): broad strokes first.
+3. Inside a band, strokes are chained greedily: from the pen's position (the end of the last
+   stroke) to the start of the unused stroke with the least cost ‖Δ‖ + UPWARD_PENALTY · max(0,
+   −Δy), so the hand sweeps top to bottom and moves on to a neighbour instead of jumping.
+   The first stroke of a band is the one nearest the pen whose start is in the band's top
+   tenth (the pen starts at the image's top-left).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sandwarp.errors import SandwarpError
+from sandwarp.strokes import Strokes
+
+UPWARD_PENALTY = 2.0
+STROKES_PER_BAND = 12   # a group gets one size band per this many strokes …
+MAX_BANDS = 3           # … up to this many
+
+
+def stroke_size(strokes: Strokes) -> np.ndarray:
+    """(N,) geometric-mean σ of every stroke, px (its breadth)."""
+    s = np.maximum(strokes.scales.astype(np.float64), 1e-9)
+    return np.sqrt(s[:, 0] * s[:, 1])
+
+
+def stroke_ends(strokes: Strokes) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) first and (N, 2) last kernel centre of every stroke, px."""
+    return strokes.means[strokes.offsets[:-1]].astype(np.float64), strokes.means[strokes.offsets[1:] - 1].astype(np.float64)
+
+
+def group_keys(strokes: Strokes, plan=None) -> np.ndarray:
+    """(N,) float drawing rank of each stroke's group (regions and region-less layers); lower first."""
+    region, layer = strokes.region, strokes.layer
+    keys = np.zeros(strokes.n_strokes, np.float64)
+    if plan is not None:
+        by_id = {r.id: r for r in plan.regions}
+        unknown = sorted({int(r) for r in np.unique(region) if r >= 0 and int(r) not in by_id})
+        if unknown:
+            raise SandwarpError(f"strokes refer to region(s) {unknown} that the plan does not have")
+        orders = np.array([r.order for r in plan.regions], np.float64)
+        layers = np.array([r.layer for r in plan.regions], np.int64)
+        for rid, r in by_id.items():
+            keys[region == rid] = r.order
+        for lay in np.unique(layer[region < 0]):
+            below = orders[layers <= lay]
+            keys[(region < 0) & (layer == lay)] = (below.max() if len(below) else -1.0) + 0.5
+        return keys
+    pairs = sorted({(int(lay), int(reg) if reg >= 0 else np.iinfo(np.int32).max)
+                    for lay, reg in zip(layer, region)})
+    rank = {p: i for i, p in enumerate(pairs)}
+    for i, (lay, reg) in enumerate(zip(layer, region)):
+        keys[i] = rank[(int(lay), int(reg) if reg >= 0 else np.iinfo(np.int32).max)]
+    return keys
+
+
+def size_bands(size: np.ndarray) -> np.ndarray:
+    """(n,) band of each stroke of a group, 0 = broadest: equal-count bands by descending size."""
+    n = len(size)
+    n_bands = int(np.clip(n // STROKES_PER_BAND, 1, MAX_BANDS))
+    rank = np.empty(n, np.int64)
+    rank[np.argsort(-size, kind="stable")] = np.arange(n)
+    return rank * n_bands // max(n, 1)
+
+
+def chain(starts: np.ndarray, ends: np.ndarray, pen: np.ndarray, top_share: float = 0.1) -> np.ndarray:
+    """Greedy nearest-next sequence of strokes given (n, 2) starts and ends; returns indices."""
+    n = len(starts)
+    left = np.ones(n, bool)
+    seq = np.empty(n, np.int64)
+    y0, y1 = starts[:, 1].min(), starts[:, 1].max()
+    near_top = starts[:, 1] <= y0 + top_share * (y1 - y0)
+    first = np.flatnonzero(near_top)[np.argmin(np.linalg.norm(starts[near_top] - pen, axis=1))]
+    for k in range(n):
+        if k == 0:
+            j = first
+        else:
+            d = starts - pen
+            cost = np.hypot(d[:, 0], d[:, 1]) + UPWARD_PENALTY * np.maximum(0.0, -d[:, 1])
+            cost[~left] = np.inf
+            j = int(np.argmin(cost))
+        seq[k] = j
+        left[j] = False
+        pen = ends[j]
+    return seq
+
+
+def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:
+    """(N,) int32 drawing rank of every stroke, 0 first (see the module docstring).
+
+    Args:
+        strokes: strokes with ``region`` and ``layer`` set (e.g. by ``classify_strokes``).
+        plan: the ``Plan`` whose region ``order`` ranks the regions, or None.
+
+    Raises:
+        SandwarpError: a stroke's region is not in the plan.
+    """
+    n = strokes.n_strokes
+    order = np.empty(n, np.int32)
+    if n == 0:
+        return order
+    keys = group_keys(strokes, plan)
+    size = stroke_size(strokes)
+    starts, ends = stroke_ends(strokes)
+    pen = np.zeros(2)
+    sequence = []
+    for key in np.unique(keys):
+        members = np.flatnonzero(keys == key)
+        bands = size_bands(size[members])
+        for b in range(int(bands.max()) + 1):
+            idx = members[bands == b]
+            seq = idx[chain(starts[idx], ends[idx], pen)]
+            sequence.append(seq)
+            pen = ends[seq[-1]]
+    sequence = np.concatenate(sequence)
+    order[sequence] = np.arange(n, dtype=np.int32)
+    return order
+
+
+def order_strokes(strokes: Strokes, plan=None) -> Strokes:
+    """The strokes with ``order`` set by ``drawing_order``."""
+    return strokes.with_order(drawing_order(strokes, plan))
+
+
+def travel(strokes: Strokes, order: np.ndarray | None = None) -> float:
+    """Total pen travel between strokes (end of one to start of the next) in drawing order, px."""
+    order = strokes.order if order is None else np.asarray(order)
+    seq = np.argsort(order, kind="stable")
+    starts, ends = stroke_ends(strokes)
+    return float(np.linalg.norm(starts[seq[1:]] - ends[seq[:-1]], axis=1).sum())
