@@ -47,6 +47,9 @@ class TopologyConfig:
 class FitConfig:
     """Everything that decides a fit (recorded in fit.json and strokes.npz ``meta``).
 
+    Pixel lengths (radii, σ, topology thresholds) are the paper's, for a 512-px fit; a fit of
+    another size scales them by size/512 so that presets behave alike at every resolution.
+
     Attributes:
         size: long side of the fit in pixels (the image is resized to it).
         strokes, points: initial curves and Gaussian points per curve.
@@ -63,8 +66,9 @@ class FitConfig:
         background_radius_px, background_radius_weight: background strokes are pulled toward
             σ = 15 px with weight 0.1 on (log σ/15)², averaged over strokes (paper).
         horizontal_weight: background kernels toward horizontal, weight 1.0 on sin²θ (paper).
-        init_scale_px: initial σ of every kernel; init_opacity: initial α;
-        init_length_fraction: initial curve length as a fraction of the long side.
+        init_coverage: initial σ of every kernel as a multiple of sqrt(image area / kernels)
+            (so the initial kernels tile the canvas at any size and count); init_opacity: initial α;
+        init_spacing: initial distance between neighbouring points of a curve, in σ.
         curve_guidance: False = ablation CG: every kernel its own one-point stroke, no spring or
             smoothness.
         additive: True = ablation SR: additive light on a dark canvas instead of absorption.
@@ -89,9 +93,9 @@ class FitConfig:
     background_radius_px: float = 15.0
     background_radius_weight: float = 0.1
     horizontal_weight: float = 1.0
-    init_scale_px: float = 2.5
+    init_coverage: float = 0.6
     init_opacity: float = 0.15
-    init_length_fraction: float = 0.08
+    init_spacing: float = 0.8
     curve_guidance: bool = True
     additive: bool = False
     topology: TopologyConfig = field(default_factory=TopologyConfig)

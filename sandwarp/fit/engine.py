@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 from pytorch_optimizer import Adan
 
-from sandwarp.fit.config import FitConfig
+from sandwarp.fit.config import FitConfig, TopologyConfig
 from sandwarp.fit.init import SeedRegion, init_strokes
 from sandwarp.fit.losses import background_loss, geometry_loss, reconstruction_loss
 from sandwarp.fit.params import StrokeParams
 from sandwarp.fit.topology import HostStrokes, TopologyReport, apply_topology, remap_optimizer_state
 from sandwarp.splat import PairCapacity, composite, composite_additive, point_strokes, splat_density
+
+REFERENCE_SIZE = 512  # pixel thresholds and radii of the config refer to a fit of this long side
 
 LR_MULTIPLIERS = {"means": "lr_means", "angles": "lr_angles", "log_scales": "lr_scales",
                   "opacity_logits": "lr_opacity"}
@@ -52,6 +54,7 @@ class Fitter:
         self.background_colour = torch.as_tensor(background, dtype=torch.float32, device=self.device)
         self.absorption = torch.as_tensor(absorption, dtype=torch.float32, device=self.device)
         self.capacity = PairCapacity()
+        self.px_scale = max(self.height, self.width) / REFERENCE_SIZE
         self.iteration = 0
         self.stats = FitStats()
         rng = np.random.default_rng(config.seed)
@@ -85,7 +88,8 @@ class Fitter:
         if self.config.curve_guidance:
             total = total + geometry_loss(self.params, self.config)
         if self.params.background.any():
-            total = total + background_loss(self.params, self.background_mask, self.config)
+            total = total + background_loss(self.params, self.background_mask,
+                                            self.config.background_radius_px * self.px_scale, self.config)
         return total, rec
 
     # -- optimisation -------------------------------------------------------------------------
@@ -120,7 +124,7 @@ class Fitter:
         cfg = self.config.topology
         phase_end = self.config.iterations - cfg.freeze_last
         late = self.iteration > phase_end * 2 / 3
-        s, point_src, stroke_src, report = apply_topology(self.host_strokes(), cfg, late)
+        s, point_src, stroke_src, report = apply_topology(self.host_strokes(), scaled_topology(cfg, self.px_scale), late)
         if s.n_strokes == 0:  # a pass that would remove every stroke is skipped
             return report
         old = self.params.leaves()
@@ -163,6 +167,13 @@ class Fitter:
         self.capacity.capacity = int(state["capacity"])
         self.iteration = int(state["iteration"])
         self._set_params(params)
+
+
+def scaled_topology(cfg: TopologyConfig, px_scale: float) -> TopologyConfig:
+    """The topology thresholds in pixels of a fit ``px_scale`` times the reference size."""
+    return replace(cfg, point_merge_px=cfg.point_merge_px * px_scale,
+                   merge_endpoint_px=cfg.merge_endpoint_px * px_scale,
+                   prune_radius_px=cfg.prune_radius_px * px_scale)
 
 
 def _optimizer_state_by_name(optimizer: torch.optim.Optimizer) -> dict:

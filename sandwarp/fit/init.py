@@ -45,8 +45,8 @@ def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Gene
     """Initial stroke arrays: means (P,2) px, angles (P,), scales (N,2) px, opacity (N,),
     offsets (N+1,), background (N,) bool, region (N,) int32.
 
-    Every curve is a straight run of ``config.points`` points, ``init_length_fraction`` of the
-    long side long, centred on a seed drawn uniformly from its region (the whole image without
+    Every curve is a straight run of ``config.points`` points ``init_spacing`` σ apart, with
+    σ = ``init_coverage`` · sqrt(H·W / kernels), centred on a seed drawn uniformly from its region (the whole image without
     a plan), in a random direction (horizontal for background regions), clipped to the image.
     Without curve guidance (ablation CG) every point becomes a one-point stroke.
     """
@@ -55,8 +55,8 @@ def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Gene
         regions = [SeedRegion(np.ones((height, width), dtype=bool), 1.0)]
     counts = allocate([r.weight for r in regions], config.strokes)
     k = config.points
-    length = config.init_length_fraction * long_side
-    sigma = config.init_scale_px * long_side / 512.0
+    sigma = config.init_coverage * np.sqrt(height * width / max(config.strokes * config.points, 1))
+    length = config.init_spacing * sigma * max(config.points - 1, 1)
     t = np.linspace(-0.5, 0.5, k) if k > 1 else np.zeros(1)
     means, angles, background, region, scales = [], [], [], [], []
     for reg, n in zip(regions, counts):

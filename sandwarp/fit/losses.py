@@ -26,10 +26,12 @@ def geometry_loss(params: StrokeParams, config: FitConfig) -> torch.Tensor:
     return config.spring_weight * spring.sum() + config.smooth_weight * smooth.sum()
 
 
-def background_loss(params: StrokeParams, background: torch.Tensor, config: FitConfig) -> torch.Tensor:
-    """``background``: (N,) float 0/1 mask of the strokes under the background terms (on the device)."""
+def background_loss(params: StrokeParams, background: torch.Tensor, radius_px: float,
+                    config: FitConfig) -> torch.Tensor:
+    """``background``: (N,) float 0/1 mask of the strokes under the background terms (on the device);
+    ``radius_px``: their target σ at this fit's size."""
     n = max(params.n_strokes, 1)
-    radius = torch.log(params.scales_px() / config.background_radius_px).pow(2).sum(1)
+    radius = torch.log(params.scales_px() / radius_px).pow(2).sum(1)
     long_is_y = (params.log_scales[:, 1] > params.log_scales[:, 0])[params.point_stroke.long()]
     sin2 = torch.where(long_is_y, torch.cos(params.angles) ** 2, torch.sin(params.angles) ** 2)
     per_stroke_sin2 = torch.zeros(params.n_strokes, device=sin2.device).index_add_(
