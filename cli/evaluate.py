@@ -46,7 +46,7 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
     lpips_net, inception_net = _load_networks(lpips_weights, inception_weights, device)
     result = evaluate_process(
         frames, target_image, reference_frames, lpips=lpips_net, inception=inception_net,
-        progress=lambda it, desc: tqdm(it, desc=desc, unit="frame", leave=False, disable=None))
+        progress=lambda it, desc: tqdm(it, desc=desc, leave=False, disable=None))
     _print_report(result, process, reference)
     if json_out is not None:
         from sandwarp.atomic import write_text

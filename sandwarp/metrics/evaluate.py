@@ -92,14 +92,15 @@ def evaluate_process(frames: np.ndarray, target: np.ndarray, reference: np.ndarr
     else:
         skipped["lpips"] = "no LPIPS weights given"
         against, distance = one_minus_ssim, WEIGHT_FREE_DISTANCE
-    fid_value = None
-    if inception is not None:
-        fid_value = patch_fid(final, target, inception)
-    else:
-        skipped["fid"] = "no Inception weights given"
 
     def wrap(desc):
         return (lambda it: progress(it, desc)) if progress is not None else None
+
+    fid_value = None
+    if inception is not None:
+        fid_value = patch_fid(final, target, inception, progress=wrap("patch FID (batches of 8 crops)"))
+    else:
+        skipped["fid"] = "no Inception weights given"
 
     curve = distance_curve(frames, against, progress=wrap("process curve"))
     reference_curve = ddc_value = None

@@ -393,14 +393,19 @@ class InceptionFeatures(nn.Module):
         return x.mean(dim=(2, 3))
 
     @torch.no_grad()
-    def embed(self, images: np.ndarray | Sequence[np.ndarray], batch: int = 16) -> np.ndarray:
-        """(N, 2048) float64 pool features of (N, H, W, 3) images (uint8 or float [0, 1])."""
+    def embed(self, images: np.ndarray | Sequence[np.ndarray], batch: int = 16,
+              progress: Callable | None = None) -> np.ndarray:
+        """(N, 2048) float64 pool features of (N, H, W, 3) images (uint8 or float [0, 1]).
+
+        ``progress`` optionally wraps the iterator over batch starts (e.g. a tqdm factory).
+        """
         device = next(self.parameters()).device
         images = np.asarray(images)
         if images.ndim == 3:
             images = images[None]
+        starts = range(0, len(images), batch)
         chunks = [self(to_nchw(images[i:i + batch], device)).double().cpu().numpy()
-                  for i in range(0, len(images), batch)]
+                  for i in (progress(starts) if progress is not None else starts)]
         return np.concatenate(chunks) if chunks else np.zeros((0, INCEPTION_FEATURES))
 
 
@@ -469,8 +474,11 @@ def image_patches(image: np.ndarray, patch: int | None = None, stride: int | Non
                      for y in range(0, h - patch + 1, stride) for x in range(0, w - patch + 1, stride)])
 
 
-def patch_fid(generated: np.ndarray, reference: np.ndarray, net: InceptionFeatures) -> float:
+def patch_fid(generated: np.ndarray, reference: np.ndarray, net: InceptionFeatures,
+              progress: Callable | None = None) -> float:
     """FID between the crops (``image_patches`` defaults) of two images of the same size."""
     if np.shape(generated) != np.shape(reference):
         raise SandwarpError(f"images differ in size: {np.shape(generated)} vs {np.shape(reference)}")
-    return fid(net.embed(image_patches(generated)), net.embed(image_patches(reference)))
+    crops = np.concatenate([image_patches(generated), image_patches(reference)])
+    features = net.embed(crops, batch=8, progress=progress)
+    return fid(features[:len(crops) // 2], features[len(crops) // 2:])

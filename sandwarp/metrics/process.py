@@ -15,7 +15,8 @@ Definitions:
 
 Because time is a coordinate of the points, DDC sees pace and not only the sequence of
 distances: a process scored against itself gives exactly 0, while one that lays all its sand in
-the first eighth of the time, scored against a steady one, is ≈ 0.2 apart.
+the first eighth of the time, scored against a steady one, is ≈ 0.3 apart
+(0.29 for the ideal curves max(1 − 8τ, 0) and 1 − τ on 65 frames).
 """
 
 from __future__ import annotations
