@@ -12,7 +12,7 @@ from sandwarp.fit.api import fit_image
 
 @click.command()
 @click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
               help="Output folder: strokes.npz, target.png, reconstruction.png, fit.json (and checkpoint.pt).")
 @fit_options
 @click.option("--resume", is_flag=True, help="Continue from OUT_DIR/checkpoint.pt (left by Ctrl-C, a crash or a finished fit).")
