@@ -14,8 +14,8 @@ from sandwarp.warp_bridge import resolve_device
 
 
 @click.command("plan")
-@click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+@click.argument("image", type=click.Path(path_type=Path))
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
               help="Output folder: plan.json, masks/*.png, preview.png.")
 @click.option("--size", type=click.IntRange(16, 8192), default=512, show_default=True,
               help="Long side of the plan, px (use the fit's --size to skip resampling the masks).")

@@ -27,7 +27,7 @@ def _physical_frames(source: Path, strokes_path: Path | None, n_frames: int, siz
 
 @click.command("render-video")
 @click.argument("source", type=click.Path(path_type=Path))
-@click.option("-o", "--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+@click.option("-o", "--out", "out", required=True, type=click.Path(path_type=Path),
               help="Video file: .mp4 (H.264, plays in browsers) or .gif.")
 @click.option("--fps", type=click.FloatRange(1, 240), default=30.0, show_default=True, help="Frames per second.")
 @click.option("--seconds", type=click.FloatRange(0.1, 3600), default=10.0, show_default=True,
@@ -36,7 +36,7 @@ def _physical_frames(source: Path, strokes_path: Path | None, n_frames: int, siz
               help="Seconds the finished picture stays at the end (at most half the video).")
 @click.option("--size", type=click.IntRange(16, 8192), default=None,
               help="Long side of the video, px (default: the strokes' image size).")
-@click.option("--frames", "frames_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("--frames", "frames_dir", type=click.Path(path_type=Path), default=None,
               help="Also write every frame as a PNG into this folder.")
 @click.option("--marker/--no-marker", default=False, show_default=True, help="A dot where sand is falling.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")

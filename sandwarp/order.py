@@ -5,11 +5,10 @@
    of the same or a lower layer.  Without a plan, groups are sorted by (layer, region id).
 2. Inside a group, strokes are cut into coarse-to-fine bands by size (the geometric-mean σ,
    √(σ_x σ_y), in px): broad strokes first.
-3. Inside a band, strokes are chained greedily: from the pen's position (the end of the last
-   stroke) to the start of the unused stroke with the least cost ‖Δ‖ + UPWARD_PENALTY · max(0,
-   −Δy), so the hand sweeps top to bottom and moves on to a neighbour instead of jumping.
-   The first stroke of a band is the one nearest the pen whose start is in the band's top
-   tenth (the pen starts at the image's top-left).
+3. Inside a band, the hand sweeps top to bottom in horizontal strips, and inside a strip it
+   moves from the pen's position (the end of the last stroke; the top-left corner at first)
+   to the nearest start of a stroke not drawn yet, so it moves on to a neighbour instead of
+   jumping across the canvas.
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ import numpy as np
 from sandwarp.errors import SandwarpError
 from sandwarp.strokes import Strokes
 
-UPWARD_PENALTY = 2.0
+MAX_STRIPS = 12          # at most this many top-to-bottom strips per band
 STROKES_PER_BAND = 12   # a group gets one size band per this many strokes …
 MAX_BANDS = 3           # … up to this many
 
@@ -61,34 +60,44 @@ def group_keys(strokes: Strokes, plan=None) -> np.ndarray:
 
 
 def size_bands(size: np.ndarray) -> np.ndarray:
-    """(n,) band of each stroke of a group, 0 = broadest: equal-count bands by descending size."""
+    """(n,) band of each stroke of a group, 0 = broadest.
+
+    Up to MAX_BANDS bands (one per STROKES_PER_BAND strokes) cut at quantiles of the size;
+    strokes of equal size share a band.
+    """
     n = len(size)
     n_bands = int(np.clip(n // STROKES_PER_BAND, 1, MAX_BANDS))
-    rank = np.empty(n, np.int64)
-    rank[np.argsort(-size, kind="stable")] = np.arange(n)
-    return rank * n_bands // max(n, 1)
+    fineness = -np.log(np.maximum(size, 1e-9))
+    edges = np.quantile(fineness, np.arange(1, n_bands) / n_bands) if n_bands > 1 else np.zeros(0)
+    band = np.searchsorted(edges, fineness, side="left")
+    _, dense = np.unique(band, return_inverse=True)
+    return dense.reshape(-1)
 
 
-def chain(starts: np.ndarray, ends: np.ndarray, pen: np.ndarray, top_share: float = 0.1) -> np.ndarray:
-    """Greedy nearest-next sequence of strokes given (n, 2) starts and ends; returns indices."""
+def chain(starts: np.ndarray, ends: np.ndarray, pen: np.ndarray) -> np.ndarray:
+    """Sweep-and-chain sequence of strokes given (n, 2) starts and ends, from ``pen``; returns indices.
+
+    The strokes are cut into horizontal strips by their midpoint height (about √n / 2 strips,
+    at most MAX_STRIPS); strips go top to bottom, and inside a strip the next stroke is always
+    the one whose start is nearest the pen.
+    """
     n = len(starts)
-    left = np.ones(n, bool)
-    seq = np.empty(n, np.int64)
-    y0, y1 = starts[:, 1].min(), starts[:, 1].max()
-    near_top = starts[:, 1] <= y0 + top_share * (y1 - y0)
-    first = np.flatnonzero(near_top)[np.argmin(np.linalg.norm(starts[near_top] - pen, axis=1))]
-    for k in range(n):
-        if k == 0:
-            j = first
-        else:
-            d = starts - pen
-            cost = np.hypot(d[:, 0], d[:, 1]) + UPWARD_PENALTY * np.maximum(0.0, -d[:, 1])
-            cost[~left] = np.inf
-            j = int(np.argmin(cost))
-        seq[k] = j
-        left[j] = False
-        pen = ends[j]
-    return seq
+    mid_y = 0.5 * (starts[:, 1] + ends[:, 1])
+    n_strips = int(np.clip(round(np.sqrt(n) / 2), 1, MAX_STRIPS))
+    lo, hi = mid_y.min(), mid_y.max()
+    strip = np.minimum(((mid_y - lo) / max(hi - lo, 1e-9) * n_strips).astype(np.int64), n_strips - 1)
+    seq = []
+    for s in range(n_strips):
+        idx = np.flatnonzero(strip == s)
+        left = np.ones(len(idx), bool)
+        for _ in range(len(idx)):
+            d = np.linalg.norm(starts[idx] - pen, axis=1)
+            d[~left] = np.inf
+            j = int(np.argmin(d))
+            left[j] = False
+            seq.append(idx[j])
+            pen = ends[idx[j]]
+    return np.asarray(seq, np.int64)
 
 
 def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:

@@ -1,0 +1,131 @@
+"""Drawing order: regions in plan order, coarse before fine, chained strokes."""
+
+import numpy as np
+import pytest
+import skimage.data
+from scipy.stats import spearmanr
+
+from sandwarp.errors import SandwarpError
+from sandwarp.images import resize_long_side
+from sandwarp.order import drawing_order, order_strokes, stroke_ends, stroke_size, travel
+from sandwarp.plan import Plan, Region, classify_strokes, make_plan
+from sandwarp.strokes import Strokes
+
+
+def random_strokes(n=300, k=6, h=96, w=128, seed=0):
+    """N straight strokes of K kernels anywhere on the canvas, σ from 1 to 12 px."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform([0, 0], [w, h], (n, 2))
+    angle = rng.uniform(0, 2 * np.pi, n)
+    step = rng.uniform(1.0, 3.0, n)
+    direction = np.stack([np.cos(angle), np.sin(angle)], 1)
+    means = start[:, None, :] + step[:, None, None] * np.arange(k)[None, :, None] * direction[:, None, :]
+    sigma = rng.uniform(1.0, 12.0, n)
+    scales = np.stack([sigma * rng.uniform(1.0, 2.0, n), sigma], 1)
+    return Strokes(height=h, width=w, background=np.ones(3, np.float32), absorption=np.full(3, 0.5, np.float32),
+                   offsets=(np.arange(n + 1) * k).astype(np.int32),
+                   means=np.clip(means.reshape(-1, 2), 0, [w - 1, h - 1]).astype(np.float32),
+                   angles=np.repeat(angle, k).astype(np.float32), scales=scales.astype(np.float32),
+                   opacity=rng.uniform(0.2, 0.9, n).astype(np.float32), region=np.full(n, -1, np.int32),
+                   layer=np.zeros(n, np.int32), order=rng.permutation(n).astype(np.int32))
+
+
+def two_region_plan(h=96, w=128):
+    yy, xx = np.mgrid[0:h, 0:w]
+    subject = (xx - w / 2) ** 2 / (w / 4) ** 2 + (yy - h / 2) ** 2 / (h / 3) ** 2 < 1
+    return Plan(h, w, [Region(0, "background", 0, 0, "fill", ~subject),
+                       Region(1, "subject", 1, 1, "contour", subject)])
+
+
+def classified(strokes, plan):
+    region, layer = classify_strokes(strokes, plan)
+    strokes.region, strokes.layer = region, layer
+    return strokes
+
+
+def background_first_share(order, layer):
+    bg, fg = order[layer == 0], order[layer >= 1]
+    return float((bg[:, None] < fg[None, :]).mean())
+
+
+def test_order_is_a_permutation():
+    s = random_strokes()
+    order = drawing_order(s)
+    assert order.dtype == np.int32
+    assert sorted(order.tolist()) == list(range(s.n_strokes))
+    assert np.array_equal(order_strokes(s).order, order)
+
+
+def test_background_strokes_before_subject_strokes():
+    plan = two_region_plan()
+    s = classified(random_strokes(), plan)
+    assert 0 < (s.layer == 0).sum() < s.n_strokes
+    order = drawing_order(s, plan)
+    assert background_first_share(order, s.layer) >= 0.8
+    assert background_first_share(s.order, s.layer) < 0.8      # the random order did not
+
+
+@pytest.mark.parametrize("name", ["chelsea", "coffee"])
+def test_background_first_on_photograph_plans(name):
+    image = resize_long_side(getattr(skimage.data, name)().astype(np.float32) / 255.0, 128)
+    plan = make_plan(image)
+    s = random_strokes(n=400, h=plan.height, w=plan.width, seed=3)
+    s = classified(s, plan)
+    order = drawing_order(s, plan)
+    assert background_first_share(order, s.layer) >= 0.8
+    # regions one after another in plan order
+    seq = np.argsort(order)
+    rank = {r.id: r.order for r in plan.regions}
+    region_ranks = [rank[int(r)] for r in s.region[seq]]
+    assert region_ranks == sorted(region_ranks)
+
+
+def test_coarse_before_fine_within_a_region():
+    plan = two_region_plan()
+    s = classified(random_strokes(n=400, seed=5), plan)
+    order = drawing_order(s, plan)
+    size = stroke_size(s)
+    for rid in (0, 1):
+        members = s.region == rid
+        rho, _ = spearmanr(order[members], 1.0 / size[members])
+        assert rho > 0.5, f"region {rid}: rank correlation {rho:.2f}"
+
+
+def test_chaining_reduces_travel_versus_random():
+    s = random_strokes(n=300, seed=7)
+    ordered = travel(s, drawing_order(s))
+    rng = np.random.default_rng(0)
+    random = np.mean([travel(s, rng.permutation(s.n_strokes)) for _ in range(10)])
+    assert ordered < 0.5 * random
+
+
+def test_chain_sweeps_top_to_bottom_within_a_band():
+    s = random_strokes(n=60, seed=9)
+    s.scales[:] = 3.0                           # one size: one band
+    order = drawing_order(s)
+    starts, _ = stroke_ends(s)
+    rho, _ = spearmanr(order, starts[:, 1])
+    assert rho > 0.8
+
+
+def test_unplanned_strokes_ordered_by_layer_and_unknown_regions_refused():
+    plan = two_region_plan()
+    s = classified(random_strokes(n=120, seed=11), plan)
+    s.region[:10] = -1
+    s.layer[:5] = 0
+    s.layer[5:10] = 1
+    order = drawing_order(s, plan)
+    # layer-0 strokes of no region come right after the background region, layer-1 ones after the subject
+    assert np.all(order[:5] > order[s.region == 0].max()) and np.all(order[:5] < order[s.region == 1].min())
+    assert np.all(order[5:10] > order[s.region == 1].max())
+    s.region[0] = 7
+    with pytest.raises(SandwarpError, match="region"):
+        drawing_order(s, plan)
+
+
+def test_without_plan_layers_go_back_to_front():
+    s = random_strokes(n=100, seed=13)
+    s.layer = (np.arange(100) % 3).astype(np.int32)
+    order = drawing_order(s)
+    for lo in (0, 1):
+        assert order[s.layer == lo].max() < order[s.layer == lo + 1].min()
