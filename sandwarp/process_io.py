@@ -1,4 +1,4 @@
-"""Reading a PROCESS: a video file (decoded by ffmpeg through imageio) or a folder of frame PNGs."""
+"""Reading a PROCESS: a video file (decoded by imageio-ffmpeg's ffmpeg) or a folder of frame PNGs."""
 
 from __future__ import annotations
 
@@ -52,26 +52,26 @@ def _read_png_folder(folder: Path) -> np.ndarray:
 
 
 def _read_video(path: Path) -> np.ndarray:
-    import imageio.v2 as imageio
+    import imageio_ffmpeg
 
     if path.stat().st_size == 0:
         raise SandwarpError(f"video file is empty: {path}")
     frames = []
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
     try:
-        with imageio.get_reader(path, format="FFMPEG") as reader:
-            for frame in reader:
-                frame = np.asarray(frame)
-                if frame.ndim == 2:
-                    frame = np.repeat(frame[..., None], 3, axis=2)
-                frame = frame[..., :3].astype(np.uint8)
-                if frames and frame.shape != frames[0].shape:
-                    raise SandwarpError(f"video {path} changes frame size at frame {len(frames)}")
-                frames.append(frame)
+        meta = next(reader)
+        width, height = meta["size"]
+        for chunk in reader:
+            if len(chunk) != width * height * 3:
+                raise SandwarpError(f"video {path}: frame {len(frames)} is not {width}x{height} RGB")
+            frames.append(np.frombuffer(chunk, np.uint8).reshape(height, width, 3))
     except SandwarpError:
         raise
-    except Exception as exc:  # ffmpeg/imageio raise OSError, RuntimeError, ValueError, IndexError …
-        message = str(exc).strip().splitlines()
-        raise SandwarpError(f"cannot decode video {path}: {message[0] if message else type(exc).__name__}") from None
+    except Exception as exc:  # ffmpeg failures surface as RuntimeError, OSError, StopIteration, KeyError …
+        message = [line for line in str(exc).strip().splitlines() if line.strip()]
+        raise SandwarpError(f"cannot decode video {path}: {message[-1] if message else type(exc).__name__}") from None
+    finally:
+        reader.close()
     if not frames:
         raise SandwarpError(f"video {path} has no frames")
     return np.stack(frames)

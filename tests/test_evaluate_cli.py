@@ -93,6 +93,17 @@ def test_mp4_process(scene, capsys):
     assert report["final"]["psnr"] > 25  # lossy codec, still close to the target
 
 
+def test_gif_process(scene, capsys):
+    tmp, target = scene
+    frames = [Image.fromarray((np.clip((1 - a) + target * a, 0, 1) * 255).astype(np.uint8))
+              for a in np.linspace(0, 1, 4)]
+    frames[0].save(tmp / "process.gif", save_all=True, append_images=frames[1:], duration=100, loop=0)
+    code, _, err = run(["evaluate", tmp / "process.gif", "--target", tmp / "target.png", "--json", tmp / "g.json"],
+                       capsys)
+    assert code == 0, err
+    assert json.loads((tmp / "g.json").read_text())["frames"] == 4
+
+
 def test_undecodable_video_is_one_error_line(scene, capsys):
     tmp, _ = scene
     bad = tmp / "broken.mp4"
