@@ -22,10 +22,11 @@ def app() -> None:
 def _register() -> None:
     from sandwarp.cli.evaluate import evaluate
     from sandwarp.cli.fit import fit
+    from sandwarp.cli.physics import lift, simulate
     from sandwarp.cli.plan import plan
     from sandwarp.cli.video import render_video
 
-    for command in (fit, evaluate, plan, render_video):
+    for command in (fit, evaluate, plan, render_video, lift, simulate):
         app.add_command(command)
 
 

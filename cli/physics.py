@@ -1,0 +1,99 @@
+"""``sandwarp lift STROKES -o particles.npz`` and ``sandwarp simulate PARTICLES -o SIM_DIR``."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import click
+
+from sandwarp.cli.options import echo_outputs, writable_dir
+from sandwarp.errors import SandwarpError
+from sandwarp.physics.config import SimConfig
+from sandwarp.physics.edits import load_edits
+from sandwarp.physics.lift import lift_strokes
+from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.particles import load_particles, save_particles
+from sandwarp.physics.simulate import simulate as run_simulation
+from sandwarp.strokes import load_strokes
+from sandwarp.warp_bridge import resolve_device
+
+_MATERIAL_OPTIONS = [
+    click.option("--density", type=float, default=None, help="Sand bulk density, kg/m³ (default 1600)."),
+    click.option("--youngs-modulus", type=float, default=None, help="Young's modulus, Pa (default 1e5)."),
+    click.option("--poisson-ratio", type=float, default=None, help="Poisson's ratio (default 0.3)."),
+    click.option("--friction-angle", type=float, default=None, help="Friction angle, degrees (default 32)."),
+    click.option("--cohesion", type=float, default=None, help="Cohesion, Pa (default 0, dry sand)."),
+]
+
+
+def _material_options(command):
+    for option in reversed(_MATERIAL_OPTIONS):
+        command = option(command)
+    return command
+
+
+def _overrides(**values) -> dict:
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def _device(name: str) -> str:
+    try:
+        resolved = resolve_device(name)
+    except ValueError as exc:
+        raise SandwarpError(str(exc)) from None
+    click.echo(f"device: {resolved}", err=True)
+    return resolved
+
+
+@click.command()
+@click.argument("strokes_path", metavar="STROKES", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="particles.npz to write.")
+@click.option("--budget", type=click.IntRange(1, 200_000_000), default=250_000, show_default=True,
+              help="Most particles to make.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
+@click.option("--canvas-width", type=float, default=0.3, show_default=True, help="Width of the picture on the table, m.")
+@click.option("--thickness", type=float, default=1e-3, show_default=True,
+              help="Sand thickness (m) that a 2D density of 1 stands for.")
+@_material_options
+def lift(strokes_path, out_path, budget, seed, canvas_width, thickness, **material):
+    """Lift fitted STROKES to 3D sand particles at rest on the light table."""
+    strokes = load_strokes(strokes_path)
+    writable_dir(out_path.parent if str(out_path.parent) else Path("."))
+    mat = SandMaterial(**_overrides(**material))
+    particles = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
+                             material=mat)
+    save_particles(out_path, particles)
+    nx, ny, nz = particles.domain.resolution
+    click.echo(f"lift: {particles.count} particles, {particles.masses.sum() * 1e3:.2f} g of sand, "
+               f"grid {nx}x{ny}x{nz} (dx {particles.domain.dx * 1e3:.3f} mm)")
+    echo_outputs(particles=out_path)
+
+
+@click.command()
+@click.argument("particles_path", metavar="PARTICLES", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="SIM_DIR: final.npz, final.png, oblique.png, frames/, sim.json.")
+@click.option("--edits", "edits_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="edits.json (sandwarp.edits/1): timed smears, pours and freezes.")
+@click.option("--seconds", type=float, default=1.0, show_default=True, help="Simulated time, s.")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
+@click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per simulated second.")
+@click.option("--cfl", type=float, default=None, help="CFL number of the time step (default 0.4).")
+@_material_options
+def simulate(particles_path, out_dir, edits_path, seconds, device, fps, cfl, **material):
+    """Settle PARTICLES under gravity and apply the timed edits; write SIM_DIR."""
+    particles = load_particles(particles_path)
+    if material := _overrides(**material):
+        particles = replace(particles, material=replace(particles.material, **material))
+    edits = load_edits(edits_path, particles.domain.image_size) if edits_path is not None else []
+    writable_dir(out_dir)
+    config = SimConfig() if cfl is None else SimConfig(cfl=cfl)
+    result = run_simulation(particles, edits, seconds=seconds, device=_device(device), out_dir=out_dir, fps=fps,
+                            config=config)
+    r = result.record
+    click.echo(f"simulate: {r['seconds']:g} s in {r['steps']} steps ({r['wall_seconds']:.1f} s wall), "
+               f"{r['particles']['final']} particles, {r['frames']} frames")
+    echo_outputs(final=out_dir / "final.npz", image=out_dir / "final.png", oblique=out_dir / "oblique.png",
+                 frames=out_dir / "frames", record=out_dir / "sim.json")

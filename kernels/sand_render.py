@@ -1,0 +1,132 @@
+"""Rendering sand particles: column-density splat, shading and an oblique view of the height field.
+
+Image grid: H × W pixels of side ``world_per_pixel`` (m); pixel (i, j) covers
+x ∈ [j·w, (j+1)·w), y ∈ [i·w, (i+1)·w) with its centre at ((j + 0.5)·w, (i + 0.5)·w).
+
+Footprint: each particle spreads its volume over the pixels with a Gaussian of standard
+deviation ``sigma`` px, cut off at 3σ (and at least at the particle's own pixel) and renormalised
+over the pixels it reaches, so the splat conserves volume exactly (except for the part of a
+footprint that falls outside the image).
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+FOOTPRINT_CUTOFF = wp.constant(3.0)  # footprint radius in σ
+
+
+@wp.kernel
+def splat_columns(
+    x: wp.array(dtype=wp.vec3),
+    volume: wp.array(dtype=float),
+    extinction: wp.array(dtype=wp.vec3),
+    n: int,
+    world_per_pixel: float,
+    sigma: float,
+    thickness: wp.array2d(dtype=float),
+    optical_depth: wp.array2d(dtype=wp.vec3),
+):
+    """Per particle p < n: add its column thickness V/w² (m) and optical depth κ·V/w² to the pixels.
+
+    ``thickness`` (H, W) m of sand above each pixel if packed at rest density; ``optical_depth``
+    (H, W) per RGB channel, dimensionless (κ in 1/m).  Zero both first.
+    """
+    p = wp.tid()
+    if p >= n:
+        return
+    h = thickness.shape[0]
+    w = thickness.shape[1]
+    cx = x[p][0] / world_per_pixel
+    cy = x[p][1] / world_per_pixel
+    reach = wp.max(FOOTPRINT_CUTOFF * sigma, 0.5)
+    j0 = wp.max(int(wp.floor(cx - reach)), 0)
+    j1 = wp.min(int(wp.floor(cx + reach)), w - 1)
+    i0 = wp.max(int(wp.floor(cy - reach)), 0)
+    i1 = wp.min(int(wp.floor(cy + reach)), h - 1)
+    if j0 > j1 or i0 > i1:
+        return
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    total = float(0.0)
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            dxp = float(j) + 0.5 - cx
+            dyp = float(i) + 0.5 - cy
+            total += wp.exp(-(dxp * dxp + dyp * dyp) * inv2s2)
+    if total <= 0.0:
+        return
+    column = volume[p] / (world_per_pixel * world_per_pixel * total)
+    kappa = extinction[p]
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            dxp = float(j) + 0.5 - cx
+            dyp = float(i) + 0.5 - cy
+            c = column * wp.exp(-(dxp * dxp + dyp * dyp) * inv2s2)
+            wp.atomic_add(thickness, i, j, c)
+            wp.atomic_add(optical_depth, i, j, c * kappa)
+
+
+@wp.kernel
+def beer_lambert(optical_depth: wp.array2d(dtype=wp.vec3), background: wp.vec3, rgb: wp.array2d(dtype=wp.vec3)):
+    """Per pixel: C = b · exp(−τ), channel by channel (colours in [0, 1])."""
+    i, j = wp.tid()
+    t = optical_depth[i, j]
+    rgb[i, j] = wp.vec3(background[0] * wp.exp(-t[0]), background[1] * wp.exp(-t[1]), background[2] * wp.exp(-t[2]))
+
+
+@wp.kernel
+def shade_height(height: wp.array2d(dtype=float), spacing: float, light: wp.vec3, ambient: float,
+                 shade: wp.array2d(dtype=float)):
+    """Per pixel: Lambert shading ambient + (1 − ambient)·max(n·l, 0) of the height field.
+
+    ``height`` (H, W) in the same unit as ``spacing`` (the pixel side); ``light`` a unit vector
+    (x right, y down the image, z up); the normal comes from central differences.
+    """
+    i, j = wp.tid()
+    h = height.shape[0]
+    w = height.shape[1]
+    jl = wp.max(j - 1, 0)
+    jr = wp.min(j + 1, w - 1)
+    iu = wp.max(i - 1, 0)
+    idn = wp.min(i + 1, h - 1)
+    gx = (height[i, jr] - height[i, jl]) / (float(jr - jl) * spacing + 1.0e-12)
+    gy = (height[idn, j] - height[iu, j]) / (float(idn - iu) * spacing + 1.0e-12)
+    nrm = wp.normalize(wp.vec3(-gx, -gy, 1.0))
+    shade[i, j] = ambient + (1.0 - ambient) * wp.max(wp.dot(nrm, light), 0.0)
+
+
+@wp.kernel
+def oblique_columns(
+    height: wp.array2d(dtype=float),
+    color: wp.array2d(dtype=wp.vec3),
+    elevation_sin: float,
+    elevation_cos: float,
+    lift: float,
+    sky: wp.vec3,
+    out: wp.array2d(dtype=wp.vec3),
+):
+    """One thread per image column: the height field seen obliquely from the near (bottom) edge.
+
+    The viewer looks along +y, tilted down by the elevation angle ε; a surface point at image
+    row y (px) and height h (px, already exaggerated) lands on output row
+    ``out_h − 1 − ((H − 1 − y)·sin ε + h·cos ε) − lift`` scaled to fit (``lift`` shifts the
+    picture up so the nearest row sits on the bottom).  Rows are walked from near to far and
+    each draws only above what nearer rows drew (painter's order with a per-column horizon), so
+    nearer heaps hide the sand behind them.  ``out`` (out_h, W) starts filled with ``sky``.
+    """
+    j = wp.tid()
+    h = height.shape[0]
+    out_h = out.shape[0]
+    for r in range(out_h):
+        out[r, j] = sky
+    horizon = out_h  # lowest output row not yet drawn is horizon - 1
+    for step in range(h):
+        y = h - 1 - step
+        screen = float(step) * elevation_sin + height[y, j] * elevation_cos + lift
+        top = out_h - 1 - int(wp.floor(screen))
+        top = wp.max(top, 0)
+        if top < horizon:
+            c = color[y, j]
+            for r in range(top, horizon):
+                out[r, j] = c
+            horizon = top

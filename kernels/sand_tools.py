@@ -1,0 +1,109 @@
+"""Interaction kernels on the sand: smear contacts, freeze, pour emission (SI units: m, s, m/s).
+
+A *contact* is a hand/finger touching the sand.  Up to ``MAX_CONTACTS`` act at once; contact c
+is described by ``contact_center[c]`` (m, its z unused), ``contact_velocity[c]`` (m/s) and
+``contact_params[c] = (radius m, top m, strength, active)``.  The solver moves the centres by
+velocity·dt every step on the device, so a moving contact needs no host work inside a CUDA
+graph.  Pours count as contacts for the freeze test (with strength 0 they push nothing).
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+MAX_CONTACTS = wp.constant(4)
+
+
+@wp.func
+def smear_pressure(r: float, radius: float) -> float:
+    """Paraboloid pressure profile p(r) = max(1 − (r/R)², 0) (dimensionless)."""
+    q = r / radius
+    return wp.max(1.0 - q * q, 0.0)
+
+
+@wp.func
+def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp.vec3),
+                   contact_velocity: wp.array(dtype=wp.vec3), contact_params: wp.array(dtype=wp.vec4)) -> wp.vec3:
+    """Grid-node velocity (m/s) after the smear contacts act on a node at ``pos`` (m).
+
+    A contact acts on nodes closer than its radius horizontally and below its ``top`` height.
+    With w = clamp(strength · p(r), 0, 1) the node velocity is blended toward the push velocity
+    v_c + |v_c|·r̂ (the contact's own velocity plus its speed along the outward horizontal
+    direction r̂): sand under the finger is carried along and thrown to its sides, which leaves a
+    trough along the path with the sand heaped beside it.
+    """
+    out = vel
+    for c in range(MAX_CONTACTS):
+        prm = contact_params[c]
+        if prm[3] > 0.0 and prm[2] > 0.0 and pos[2] < prm[1]:
+            d = pos - contact_center[c]
+            r = wp.sqrt(d[0] * d[0] + d[1] * d[1])
+            if r < prm[0]:
+                w = wp.clamp(prm[2] * smear_pressure(r, prm[0]), 0.0, 1.0)
+                vc = contact_velocity[c]
+                push = vc
+                if r > 0.0:
+                    push = vc + wp.vec3(d[0] / r, d[1] / r, 0.0) * wp.length(vc)
+                out = (1.0 - w) * out + w * push
+    return out
+
+
+@wp.func
+def far_from_contacts(xp: wp.vec3, safe_radius: float, contact_center: wp.array(dtype=wp.vec3),
+                      contact_params: wp.array(dtype=wp.vec4)) -> bool:
+    """Freeze test: True when ``xp`` is farther than ``safe_radius`` (m, horizontally) from every active contact."""
+    for c in range(MAX_CONTACTS):
+        if contact_params[c][3] > 0.0:
+            d = xp - contact_center[c]
+            if d[0] * d[0] + d[1] * d[1] <= safe_radius * safe_radius:
+                return False
+    return True
+
+
+@wp.kernel
+def emit_pour(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    affine: wp.array(dtype=wp.mat33),
+    deform: wp.array(dtype=wp.mat33),
+    stress: wp.array(dtype=wp.mat33),
+    volume_correction: wp.array(dtype=float),
+    volume: wp.array(dtype=float),
+    start: int,
+    seed: int,
+    head0: wp.vec3,
+    head1: wp.vec3,
+    span: float,
+    radius: float,
+    speed0: float,
+    gravity: float,
+    particle_volume: float,
+    lo: wp.vec3,
+    hi: wp.vec3,
+):
+    """Write poured particles into slots ``start + tid`` (launch with dim = their count).
+
+    The pour head moved from ``head0`` to ``head1`` (m; z = pour height) during the last ``span``
+    seconds.  A particle left the head at a random time in that window, uniformly along the way,
+    from a random point of a disc of ``radius`` (m), falling at ``speed0`` (m/s); it is placed
+    where it is now, after falling for the time since it left (``gravity`` m/s², downward), so a
+    stream forms rather than a slab.  Positions are clamped to [lo, hi] (the solver's interior).
+    Rest state: C = 0, F = I, τ = 0, no volume correction.
+    """
+    tid = wp.tid()
+    p = start + tid
+    state = wp.rand_init(seed, tid)
+    s = wp.randf(state)
+    ang = 2.0 * wp.pi * wp.randf(state)
+    rad = radius * wp.sqrt(wp.randf(state))
+    age = (1.0 - s) * span
+    drop = speed0 * age + 0.5 * gravity * age * age
+    head = head0 + s * (head1 - head0)
+    pos = wp.vec3(head[0] + rad * wp.cos(ang), head[1] + rad * wp.sin(ang), head[2] - drop)
+    x[p] = wp.vec3(wp.clamp(pos[0], lo[0], hi[0]), wp.clamp(pos[1], lo[1], hi[1]), wp.clamp(pos[2], lo[2], hi[2]))
+    v[p] = wp.vec3(0.0, 0.0, -(speed0 + gravity * age))
+    affine[p] = wp.mat33(0.0)
+    deform[p] = wp.identity(3, dtype=float)
+    stress[p] = wp.mat33(0.0)
+    volume_correction[p] = 0.0
+    volume[p] = particle_volume

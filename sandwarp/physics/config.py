@@ -1,0 +1,53 @@
+"""Solver settings that are not material properties: time stepping, boundaries, freeze defaults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sandwarp.errors import SandwarpError
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How the MPM solver steps.
+
+    Attributes:
+        cfl: CFL number; each step dt = cfl · dx / (c + v_max), c the P-wave speed of the
+            material and v_max the largest particle speed of the previous step.
+        dt_min: smallest allowed step, s (a step below it is taken at dt_min; if that is unstable
+            the NaN check stops the run).
+        dt_max: largest allowed step, s.
+        gravity: acceleration along −z, m/s².
+        floor_friction: Coulomb friction coefficient of the light table (glass ≈ 0.4–0.6 for sand).
+        walls: keep the sand inside the grid's x/y bounds (the canvas) with slip walls.
+        substeps_per_launch: steps per CUDA-graph launch (and per host check for NaN and time);
+            on the CPU the same count of steps runs between checks.
+        use_graph: capture the steps in a CUDA graph on GPUs (ignored on the CPU).
+        particle_bytes / node_bytes: memory per particle and per grid node, used to refuse a
+            domain too large for the device before allocating it.
+    """
+
+    cfl: float = 0.4
+    dt_min: float = 1.0e-7
+    dt_max: float = 2.0e-3
+    gravity: float = 9.81
+    floor_friction: float = 0.5
+    walls: bool = True
+    substeps_per_launch: int = 20
+    use_graph: bool = True
+    particle_bytes: int = 4 * (3 + 3 + 9 + 9 + 9 + 1 + 1)
+    node_bytes: int = 4 * (3 + 1)
+
+    def __post_init__(self) -> None:
+        for name in ("cfl", "dt_min", "dt_max", "gravity", "floor_friction"):
+            if not math.isfinite(getattr(self, name)):
+                raise SandwarpError(f"sim config: {name} must be finite")
+        if not 0.0 < self.cfl <= 1.0:
+            raise SandwarpError(f"sim config: cfl must be in (0, 1], got {self.cfl}")
+        if not 0.0 < self.dt_min <= self.dt_max:
+            raise SandwarpError("sim config: need 0 < dt_min ≤ dt_max")
+        if self.floor_friction < 0 or self.gravity < 0:
+            raise SandwarpError("sim config: floor_friction and gravity must be ≥ 0")
+        if self.substeps_per_launch < 1:
+            raise SandwarpError("sim config: substeps_per_launch must be ≥ 1")

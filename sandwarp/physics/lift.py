@@ -1,0 +1,190 @@
+"""2D → 3D lifting: every Gaussian kernel of the fitted strokes becomes a cluster of sand particles.
+
+Stroke i with opacity α_i gets the sampling density ρ_i = (1 − e^{−α_i}) / (1 − e^{−1})
+(SandSim, Sec. 3.4).  Kernel k of stroke i holds the sand volume
+V_ik = h · ρ_i · ∫G_ik dA, with ∫G_ik dA its footprint's area (the compact-support profile of
+``kernels.splat``: π s_x s_y · Z / (1 − e^{−Q/2}), Z = 2(1 − e^{−Q/2}) − Q e^{−Q/2}, Q = 9)
+and h (m) the thickness of sand that density 1 stands for.  The kernel's n_ik = max(1,
+round(V_ik / V)) particles share V_ik exactly (V chosen so all counts fit the budget; samples that
+fall off the canvas are dropped, as the 2D render drops that sand too); their
+horizontal positions follow the kernel's own shape and angle (stratified: an R2 low-discrepancy
+sequence mapped through the profile's radial distribution), so the sand column above a pixel is
+D(x) = h · Σ_i ρ_i G_i(x) up to sampling.  Vertically the particles are stacked from the table up,
+each column cell (side = particle spacing) filled at rest density, so the sand starts at rest
+without overlaps.
+
+Colour: the extinction κ (1/m, per channel, stored per particle in ``color``) is calibrated so
+the Beer–Lambert render b·exp(−κ D) of the expected column reproduces the 2D subtractive render
+max(b − c·S, 0): a particle at x gets κ(x) = τ(x) / D(x) with τ(x) = −ln(max(b − c·S(x), ε·b)/b)
+the optical depth the 2D render asks for there (ε = 1/512, half an 8-bit level, where the 2D
+render saturates to black).  The two agree to first order anyway (κ → c/(b h) · α/ρ for thin
+sand); the per-particle calibration also removes the exp-versus-linear difference of thick sand,
+so the lifted sand before any step looks like the 2D picture.  The darkness then travels with
+the sand when it is smeared or piled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from sandwarp.errors import SandwarpError
+from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.particles import Domain, Particles
+from sandwarp.render import render_density, render_strokes
+from sandwarp.strokes import Strokes
+
+CUTOFF_Q = 9.0  # = kernels.splat.CUTOFF_Q: the kernels' support, in squared Mahalanobis radius
+_FLOOR = math.exp(-0.5 * CUTOFF_Q)
+_G2 = 1.32471795724474602596  # plastic number g (g³ = g + 1): the R2 sequence steps by (1/g, 1/g²)
+SATURATION = 1.0 / 512.0  # where the 2D render is black, aim for half an 8-bit level
+R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
+
+
+def sampling_density(opacity: np.ndarray) -> np.ndarray:
+    """ρ = (1 − e^{−α}) / (1 − e^{−1}) (dimensionless, 1 at α = 1)."""
+    return (1.0 - np.exp(-np.asarray(opacity, np.float64))) / (1.0 - math.exp(-1.0))
+
+
+def kernel_area(scales: np.ndarray) -> np.ndarray:
+    """∫G dA (px²) of the compact-support profile with σ = (s_x, s_y) (…, 2) px."""
+    z = 2.0 * (1.0 - _FLOOR) - CUTOFF_Q * _FLOOR
+    return math.pi * scales[..., 0] * scales[..., 1] * z / (1.0 - _FLOOR)
+
+
+def _radial_inverse_cdf(u: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis radius q of the profile G(q) ∝ e^{−q/2} − e^{−Q/2} on [0, Q] at quantiles u."""
+    q = np.linspace(0.0, CUTOFF_Q, 4097)
+    cdf = 2.0 * (1.0 - np.exp(-0.5 * q)) - _FLOOR * q
+    return np.interp(u, cdf / cdf[-1], q)
+
+
+def _counts_within_budget(volumes: np.ndarray, budget: int) -> tuple[np.ndarray, float]:
+    """Particle count per kernel, max(1, round(V_k / V)), with V the smallest that keeps Σ ≤ budget."""
+    total = float(volumes.sum())
+    lo, hi = total / budget / 4.0, total  # hi: one particle each
+    for _ in range(100):
+        mid = math.sqrt(lo * hi)
+        if np.maximum(1, np.rint(volumes / mid)).sum() > budget:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1.0 + 1e-6:
+            break
+    return np.maximum(1, np.rint(volumes / hi)).astype(np.int64), hi
+
+
+def _stack_heights(xy: np.ndarray, volumes: np.ndarray, cell: float, rng: np.random.Generator) -> np.ndarray:
+    """z (m) of particles piled from the table up in square columns of side ``cell`` at rest density."""
+    ij = np.floor(xy / cell).astype(np.int64)
+    key = (ij[:, 0] - ij[:, 0].min()) * (int(ij[:, 1].max() - ij[:, 1].min()) + 1) + (ij[:, 1] - ij[:, 1].min())
+    order = np.lexsort((rng.random(len(key)), key))
+    k_sorted, v_sorted = key[order], volumes[order].astype(np.float64)
+    csum = np.cumsum(v_sorted)
+    first = np.r_[True, k_sorted[1:] != k_sorted[:-1]]
+    group_start = np.maximum.accumulate(np.where(first, np.arange(len(k_sorted)), 0))
+    below = csum - v_sorted - np.where(group_start > 0, csum[group_start - 1], 0.0)
+    z = np.empty(len(key))
+    z[order] = (below + 0.5 * v_sorted) / (cell * cell)
+    return z
+
+
+def _bilinear(image: np.ndarray, xy_px: np.ndarray) -> np.ndarray:
+    """Sample an (H, W) image at (M, 2) pixel coordinates (pixel centres at +0.5), clamped at the edges."""
+    h, w = image.shape
+    x = np.clip(xy_px[:, 0] - 0.5, 0.0, w - 1.0)
+    y = np.clip(xy_px[:, 1] - 0.5, 0.0, h - 1.0)
+    x0 = np.minimum(np.floor(x).astype(np.int64), w - 2) if w > 1 else np.zeros(len(x), np.int64)
+    y0 = np.minimum(np.floor(y).astype(np.int64), h - 2) if h > 1 else np.zeros(len(y), np.int64)
+    fx, fy = x - x0, y - y0
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    return ((1 - fy) * ((1 - fx) * image[y0, x0] + fx * image[y0, x1])
+            + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1]))
+
+
+def calibrated_extinction(strokes: Strokes, column: np.ndarray, xy_px: np.ndarray, device: str = "cpu") -> np.ndarray:
+    """(M, 3) κ (1/m) of particles at ``xy_px`` so b·exp(−κ D) equals the 2D render; ``column`` D (H, W) m."""
+    target = render_strokes(strokes, device).astype(np.float64)
+    b = strokes.background.astype(np.float64).reshape(1, 1, 3)
+    tau = -np.log(np.maximum(target, SATURATION * b) / np.maximum(b, 1e-12))
+    d = np.maximum(_bilinear(column.astype(np.float64), xy_px), 1e-12)
+    return np.stack([_bilinear(tau[..., ch], xy_px) / d for ch in range(3)], axis=1)
+
+
+def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_width: float = 0.3,
+                 thickness: float = 1.0e-3, height: float = 0.02, material: SandMaterial | None = None,
+                 device: str = "cpu") -> Particles:
+    """Lift fitted strokes to sand particles at rest on the light table.
+
+    Args:
+        strokes: the fitted strokes (image pixels).
+        budget: most particles to make (at least one per kernel with opacity > 0).
+        seed: sampling seed (same seed, same particles).
+        canvas_width: width of the picture on the table, m (sets world_per_pixel = width / W).
+        thickness: sand thickness (m) that density ρ·G = 1 stands for.
+        height: room above the table the grid must give (m); more is added for tall sand.
+        material: the sand (default dry sand).
+        device: for the calibration render.
+
+    Returns:
+        Particles with the grid cell dx = twice the particle spacing (≈ 8 particles per filled cell).
+    """
+    strokes.validate()
+    if budget < 1:
+        raise SandwarpError(f"lift: budget must be ≥ 1, got {budget}")
+    if not (canvas_width > 0 and thickness > 0 and height > 0):
+        raise SandwarpError("lift: canvas_width, thickness and height must be positive")
+    material = material or SandMaterial()
+    wpp = canvas_width / strokes.width
+    rho = sampling_density(strokes.opacity)
+    stroke_of = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    kernel_volume = thickness * rho[stroke_of] * kernel_area(strokes.scales[stroke_of].astype(np.float64)) * wpp**2
+    live = np.flatnonzero(kernel_volume > 0)
+    if live.size == 0:
+        raise SandwarpError("lift: the strokes hold no sand (all opacities are 0)")
+    if live.size > budget:
+        raise SandwarpError(f"lift: budget {budget} is below the {live.size} kernels with sand; raise --budget")
+    counts, unit_volume = _counts_within_budget(kernel_volume[live], budget)
+    kernel = np.repeat(live, counts)
+    m = kernel.size
+    rng = np.random.default_rng(seed)
+    # stratified samples inside each kernel: R2 sequence, random shift per kernel
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    index = np.arange(m) - first
+    u = (rng.random((live.size, 2))[np.repeat(np.arange(live.size), counts)] + (index[:, None] + 1) * R2_STEP) % 1.0
+    q = _radial_inverse_cdf(u[:, 0])
+    phi = 2.0 * math.pi * u[:, 1]
+    s = strokes.scales[stroke_of[kernel]].astype(np.float64)
+    a = np.sqrt(q) * s[:, 0] * np.cos(phi)
+    b = np.sqrt(q) * s[:, 1] * np.sin(phi)
+    th = strokes.angles[kernel].astype(np.float64)
+    mu = strokes.means[kernel].astype(np.float64)
+    xy_px = mu + np.stack([np.cos(th) * a - np.sin(th) * b, np.sin(th) * a + np.cos(th) * b], axis=1)
+    volumes = (kernel_volume[kernel] / counts.repeat(counts)).astype(np.float64)
+    inside = np.all((xy_px > 0) & (xy_px < np.array([strokes.width, strokes.height])), axis=1)
+    xy_px, volumes, kernel = xy_px[inside], volumes[inside], kernel[inside]  # sand off the canvas is not kept
+    m = kernel.size
+    if m == 0:
+        raise SandwarpError("lift: no sand falls on the canvas")
+    spacing = unit_volume ** (1.0 / 3.0)
+    xy = xy_px * wpp
+    z = _stack_heights(xy, volumes, spacing, rng)
+    dx = 2.0 * spacing
+    domain = Domain.around_canvas((strokes.height, strokes.width), wpp, dx, max(height, 3.0 * float(z.max())))
+    domain.validate()
+    column = thickness * render_density(replace(strokes, opacity=rho.astype(np.float32)), device)
+    kappa = calibrated_extinction(strokes, column, xy_px, device)
+    positions = np.column_stack([xy, z]).astype(np.float32)
+    particles = Particles(
+        positions=positions, velocities=np.zeros((m, 3), np.float32), volumes=volumes.astype(np.float32),
+        stroke=stroke_of[kernel].astype(np.int32), gaussian=kernel.astype(np.int32),
+        color=kappa.astype(np.float32), domain=domain, material=material,
+        background=strokes.background.astype(np.float32).copy(),
+        meta={"source": "lift", "budget": int(budget), "seed": int(seed), "canvas_width_m": canvas_width,
+              "thickness_per_density_m": thickness, "median_extinction_per_m": np.median(kappa, axis=0).tolist(),
+              "particle_spacing_m": spacing, "kernels": int(live.size)},
+    )
+    particles.validate()
+    return particles

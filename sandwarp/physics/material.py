@@ -1,0 +1,101 @@
+"""The sand's material: dry quartz sand, Drucker–Prager elastoplastic (``material`` JSON of particles.npz)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+
+from sandwarp.errors import SandwarpError
+
+
+@dataclass(frozen=True)
+class SandMaterial:
+    """Dry sand for the MPM solver; every field can be overridden.
+
+    Attributes:
+        density: bulk density of the poured sand, kg/m³ (dry quartz sand ≈ 1500–1700).
+        youngs_modulus: Young's modulus E of the sand skeleton, Pa.  Real packed sand is stiffer
+            (MPa); 1e5 Pa keeps the elastic wave speed near 9 m/s, so the CFL time step stays
+            practical (≈ 4e-5 s at 1 mm cells), while the elastic strain under a few centimetres
+            of sand stays below 1 %, so piles behave as stiff granular matter.
+        poisson_ratio: ν, dimensionless.
+        friction_angle: internal friction angle φ, degrees (dry sand ≈ 30–35; the angle of
+            repose of a pile is close to it).
+        cohesion: cohesion c, Pa (0 for dry sand; > 0 lets the sand take tension up to c·cot φ).
+    """
+
+    density: float = 1600.0
+    youngs_modulus: float = 1.0e5
+    poisson_ratio: float = 0.3
+    friction_angle: float = 32.0
+    cohesion: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise SandwarpError(f"material: {f.name} must be a finite number, got {value!r}")
+        if self.density <= 0 or self.youngs_modulus <= 0:
+            raise SandwarpError("material: density and youngs_modulus must be positive")
+        if not 0.0 <= self.poisson_ratio < 0.5:
+            raise SandwarpError(f"material: poisson_ratio must be in [0, 0.5), got {self.poisson_ratio}")
+        if not 0.0 < self.friction_angle < 80.0:
+            raise SandwarpError(f"material: friction_angle must be in (0, 80) degrees, got {self.friction_angle}")
+        if self.cohesion < 0:
+            raise SandwarpError(f"material: cohesion must be ≥ 0, got {self.cohesion}")
+
+    @property
+    def mu(self) -> float:
+        """Shear modulus μ = E / (2(1 + ν)), Pa."""
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+    @property
+    def lam(self) -> float:
+        """Lamé's first parameter λ = Eν / ((1 + ν)(1 − 2ν)), Pa."""
+        nu = self.poisson_ratio
+        return self.youngs_modulus * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+
+    @property
+    def bulk_modulus(self) -> float:
+        """K = λ + 2μ/3, Pa."""
+        return self.lam + 2.0 * self.mu / 3.0
+
+    @property
+    def wave_speed(self) -> float:
+        """P-wave speed √((λ + 2μ)/ρ), m/s: the speed the CFL condition must resolve."""
+        return math.sqrt((self.lam + 2.0 * self.mu) / self.density)
+
+    @property
+    def cone_alpha(self) -> float:
+        """Drucker–Prager cone slope α = √(2/3)·2 sin φ / (3 − sin φ) (Klar et al. 2016)."""
+        s = math.sin(math.radians(self.friction_angle))
+        return math.sqrt(2.0 / 3.0) * 2.0 * s / (3.0 - s)
+
+    @property
+    def tip_strain(self) -> float:
+        """Trace of the Hencky strain at the cone's apex: c·cot φ / K (0 without cohesion)."""
+        if self.cohesion == 0.0:
+            return 0.0
+        return self.cohesion / math.tan(math.radians(self.friction_angle)) / self.bulk_modulus
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "SandMaterial":
+        """Parse the ``material`` JSON string of particles.npz (all five keys required)."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError:
+            raise SandwarpError("particles: material is not valid JSON") from None
+        if not isinstance(data, dict):
+            raise SandwarpError("particles: material must be a JSON object")
+        names = [f.name for f in fields(cls)]
+        missing = [n for n in names if n not in data]
+        if missing:
+            raise SandwarpError(f"particles: material lacks {', '.join(missing)}")
+        try:
+            return cls(**{n: float(data[n]) for n in names})
+        except (TypeError, ValueError):
+            raise SandwarpError("particles: material values must be numbers") from None

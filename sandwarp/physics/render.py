@@ -1,0 +1,102 @@
+"""Rendering the sand: Beer–Lambert top-down view C = b·exp(−κD) and a shaded oblique view.
+
+D is the column of sand above a pixel (thickness in m, as if packed at rest density: the sum
+of particle volumes per pixel area) and κ the particles' extinction per metre (``color`` of
+particles.npz), so the optical depth is τ = Σ κ_p V_p / w² over the particles of a pixel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from sandwarp.kernels import sand_render
+from sandwarp.physics.particles import Particles
+from sandwarp.warp_bridge import init_warp
+
+
+def footprint_sigma(positions: np.ndarray, image_size: tuple[int, int], world_per_pixel: float) -> float:
+    """Splat footprint σ (px) for a particle set: 1.3 / √n with n the mean number of particles per
+    pixel that holds sand, clamped to [0.35, 4] px — wide enough to hide the sampling, narrow enough
+    to keep edges (chosen on lifted test scenes).  Fix it once per video, or frames flicker."""
+    h, w = image_size
+    if positions.shape[0] == 0:
+        return 1.0
+    j = np.clip((positions[:, 0] / world_per_pixel).astype(np.int64), 0, w - 1)
+    i = np.clip((positions[:, 1] / world_per_pixel).astype(np.int64), 0, h - 1)
+    covered = np.count_nonzero(np.bincount(i * w + j, minlength=h * w))
+    return float(np.clip(1.3 / np.sqrt(positions.shape[0] / covered), 0.35, 4.0))
+
+
+def column_maps(positions: np.ndarray, volumes: np.ndarray, extinction: np.ndarray, image_size: tuple[int, int],
+                world_per_pixel: float, device: str = "cpu", sigma: float | None = None):
+    """Column thickness (H, W) m and optical depth (H, W, 3) of M particles ((M,3) m, (M,) m³, (M,3) 1/m)."""
+    init_warp()
+    h, w = image_size
+    if sigma is None:
+        sigma = footprint_sigma(positions, image_size, world_per_pixel)
+    n = int(positions.shape[0])
+    thickness = wp.zeros((h, w), dtype=float, device=device)
+    depth = wp.zeros((h, w), dtype=wp.vec3, device=device)
+    if n:
+        wp.launch(sand_render.splat_columns, dim=n, device=device,
+                  inputs=[wp.array(np.ascontiguousarray(positions, np.float32), dtype=wp.vec3, device=device),
+                          wp.array(np.ascontiguousarray(volumes, np.float32), dtype=float, device=device),
+                          wp.array(np.ascontiguousarray(extinction, np.float32), dtype=wp.vec3, device=device),
+                          n, float(world_per_pixel), float(sigma), thickness, depth])
+    return thickness.numpy(), depth.numpy()
+
+
+def beer_lambert(optical_depth: np.ndarray, background) -> np.ndarray:
+    """(H, W, 3) colour b · exp(−τ) of an (H, W, 3) optical depth."""
+    return (np.asarray(background, np.float32).reshape(1, 1, 3) * np.exp(-optical_depth)).astype(np.float32)
+
+
+def render_top(particles: Particles, device: str = "cpu", sigma: float | None = None) -> np.ndarray:
+    """(H, W, 3) float32 top-down Beer–Lambert render of the particles on the light table."""
+    _, depth = column_maps(particles.positions, particles.volumes, particles.color, particles.domain.image_size,
+                           particles.domain.world_per_pixel, device, sigma)
+    return beer_lambert(depth, particles.background)
+
+
+def render_oblique(thickness: np.ndarray, top_rgb: np.ndarray, world_per_pixel: float, device: str = "cpu",
+                   elevation_deg: float = 35.0, relief: float = 0.08, light=(-0.5, -0.6, 0.62),
+                   ambient: float = 0.35, sky=(0.08, 0.08, 0.1)) -> np.ndarray:
+    """(H', W, 3) shaded oblique view of the sand surface, seen from the picture's bottom edge.
+
+    The surface is the column thickness (m).  Sand on a light table is millimetres thick on a
+    canvas of decimetres, so heights are exaggerated to make the tallest heap ``relief`` times
+    the canvas width (the exaggeration is the same in every frame of a given maximum height).
+    The colour is the top-down colour times Lambert shading from ``light`` (x right, y down the
+    image, z up), with ``ambient`` light.
+    """
+    init_warp()
+    h, w = thickness.shape
+    peak = float(thickness.max()) if thickness.size else 0.0
+    scale = relief * w * world_per_pixel / peak if peak > 0 else 1.0
+    height_px = np.ascontiguousarray(thickness * scale / world_per_pixel, np.float32)
+    light = np.asarray(light, np.float64)
+    light = light / np.linalg.norm(light)
+    h_arr = wp.array(height_px, dtype=float, device=device)
+    shade = wp.zeros((h, w), dtype=float, device=device)
+    wp.launch(sand_render.shade_height, dim=(h, w), device=device,
+              inputs=[h_arr, 1.0, wp.vec3(*light.astype(np.float32)), float(ambient), shade])
+    lit = np.ascontiguousarray(top_rgb * shade.numpy()[..., None], np.float32)
+    es, ec = math.sin(math.radians(elevation_deg)), math.cos(math.radians(elevation_deg))
+    out_h = int(math.ceil((h - 1) * es + float(height_px.max(initial=0.0)) * ec)) + 2
+    out = wp.zeros((out_h, w), dtype=wp.vec3, device=device)
+    wp.launch(sand_render.oblique_columns, dim=w, device=device,
+              inputs=[h_arr, wp.array(lit, dtype=wp.vec3, device=device), float(es), float(ec), 0.0,
+                      wp.vec3(*[float(c) for c in sky]), out])
+    return np.clip(out.numpy(), 0.0, 1.0)
+
+
+def render_views(particles: Particles, device: str = "cpu", sigma: float | None = None):
+    """(top-down (H, W, 3), oblique (H', W, 3)) renders of the particles (footprint σ px, default per set)."""
+    dom = particles.domain
+    thickness, depth = column_maps(particles.positions, particles.volumes, particles.color, dom.image_size,
+                                   dom.world_per_pixel, device, sigma)
+    top = beer_lambert(depth, particles.background)
+    return top, render_oblique(thickness, top, dom.world_per_pixel, device)

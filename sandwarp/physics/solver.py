@@ -1,0 +1,288 @@
+"""The MLS-MPM sand solver: owns the Warp arrays and steps them (kernels in ``sandwarp.kernels.mpm``).
+
+Every step picks its own CFL time step on the device (``choose_dt``), so a batch of
+``SimConfig.substeps_per_launch`` steps needs no host round trip: on a GPU the batch is
+captured once in a CUDA graph and replayed; the host looks at the clock and the non-finite flag
+only between batches.  The clock never passes the ``t_stop`` the host set, so ``advance(t)``
+ends exactly at t (the remaining steps of a batch are no-ops).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from sandwarp.errors import SandwarpError
+from sandwarp.kernels import mpm, sand_tools
+from sandwarp.physics.config import SimConfig
+from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.particles import Domain, Particles
+from sandwarp.warp_bridge import init_warp
+
+MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
+
+
+class SimulationError(SandwarpError):
+    """The simulation became unstable (non-finite values)."""
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A hand/finger or pour head touching the sand (SI units).
+
+    ``center`` (m; z ignored) is where it is now and ``velocity`` (m/s) how it moves during the
+    next ``advance``; it pushes nodes within ``radius`` (m) and below ``top`` (m) with weight
+    ``strength``·p(r) (strength 0: it only marks a place the freeze keeps free).
+    """
+
+    center: tuple[float, float, float]
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius: float = 0.01
+    top: float = 1.0
+    strength: float = 1.0
+
+
+def _free_memory(device: str) -> int:
+    """Bytes free on ``device`` (host RAM for the CPU)."""
+    if device == "cpu":
+        try:
+            return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return 2**40
+    return int(wp.get_device(device).free_memory)
+
+
+class MPMSolver:
+    """MLS-MPM Drucker–Prager sand on one device.
+
+    Args:
+        particles: initial sand (domain and material are taken from it).
+        config: stepping settings.
+        device: ``"cpu"`` or ``"cuda:N"`` (a torch-style string, see ``warp_bridge.resolve_device``).
+        capacity: particles the arrays hold (≥ particles.count; extra room for poured sand).
+        active: how many of ``particles`` start active (default all); the rest wait in order
+            for ``set_active`` (used by the drawing process to pour strokes one after another).
+    """
+
+    def __init__(self, particles: Particles, config: SimConfig = SimConfig(), device: str = "cpu",
+                 capacity: int | None = None, active: int | None = None):
+        init_warp()
+        particles.validate()
+        self.domain: Domain = particles.domain
+        self.material: SandMaterial = particles.material
+        self.config = config
+        self.device = "cpu" if device == "cpu" else device
+        self.capacity = max(int(capacity if capacity is not None else particles.count), particles.count, 1)
+        self._check_memory()
+        self._n_active = particles.count if active is None else int(active)
+        if not 0 <= self._n_active <= particles.count:
+            raise SandwarpError(f"solver: active count {self._n_active} outside [0, {particles.count}]")
+        self._allocate(particles)
+        self._graph = None
+        self._use_graph = config.use_graph and self.device != "cpu"
+
+    # -- set-up ---------------------------------------------------------------------------
+
+    def _check_memory(self) -> None:
+        need = self.domain.n_nodes * self.config.node_bytes + self.capacity * self.config.particle_bytes
+        free = _free_memory(self.device)
+        if need > 0.8 * free:
+            nx, ny, nz = self.domain.resolution
+            raise SandwarpError(f"domain {nx}x{ny}x{nz} with {self.capacity} particles needs "
+                                f"{need / 2**30:.2f} GiB; only {free / 2**30:.2f} GiB free on {self.device}")
+
+    def _allocate(self, particles: Particles) -> None:
+        dev, cap, m = self.device, self.capacity, particles.count
+
+        def padded(a: np.ndarray, fill) -> np.ndarray:
+            out = np.empty((cap,) + a.shape[1:], dtype=a.dtype)
+            out[:m] = a
+            out[m:] = fill
+            return out
+
+        self.x = wp.array(padded(particles.positions.astype(np.float32), 0.0), dtype=wp.vec3, device=dev)
+        self.v = wp.array(padded(particles.velocities.astype(np.float32), 0.0), dtype=wp.vec3, device=dev)
+        self.vol = wp.array(padded(particles.volumes.astype(np.float32), 0.0), dtype=float, device=dev)
+        self.affine = wp.zeros(cap, dtype=wp.mat33, device=dev)
+        eye = np.broadcast_to(np.eye(3, dtype=np.float32), (cap, 3, 3)).copy()
+        self.deform = wp.array(eye, dtype=wp.mat33, device=dev)
+        self.stress = wp.zeros(cap, dtype=wp.mat33, device=dev)
+        self.vcorr = wp.zeros(cap, dtype=float, device=dev)
+        # host-side labels (never needed by a kernel)
+        self.stroke = padded(particles.stroke.astype(np.int32), -1)
+        self.gaussian = padded(particles.gaussian.astype(np.int32), -1)
+        self.color = padded(particles.color.astype(np.float32), 0.0)
+        self.background = particles.background.astype(np.float32).copy()
+        res = tuple(self.domain.resolution)
+        self.grid_mv = wp.zeros(res, dtype=wp.vec3, device=dev)
+        self.grid_m = wp.zeros(res, dtype=float, device=dev)
+        speed0 = float(np.linalg.norm(particles.velocities, axis=1).max()) if m else 0.0
+        self.n_active_dev = wp.array([self._n_active], dtype=wp.int32, device=dev)
+        self.max_speed = wp.array([speed0], dtype=float, device=dev)
+        self.clock = wp.zeros(1, dtype=float, device=dev)
+        self.t_stop = wp.zeros(1, dtype=float, device=dev)
+        self.dt = wp.zeros(1, dtype=float, device=dev)
+        self.step_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.bad = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.contact_center = wp.zeros(MAX_CONTACTS, dtype=wp.vec3, device=dev)
+        self.contact_velocity = wp.zeros(MAX_CONTACTS, dtype=wp.vec3, device=dev)
+        self.contact_params = wp.zeros(MAX_CONTACTS, dtype=wp.vec4, device=dev)
+        self.freeze = wp.zeros(1, dtype=wp.vec3, device=dev)
+
+    # -- state the host controls ----------------------------------------------------------
+
+    @property
+    def n_active(self) -> int:
+        return self._n_active
+
+    def set_active(self, n: int) -> None:
+        """Activate the first ``n`` particle slots (never fewer than now, never beyond the filled ones)."""
+        n = int(n)
+        if n < self._n_active or n > self.capacity:
+            raise SandwarpError(f"solver: cannot set {n} active particles (now {self._n_active}, capacity {self.capacity})")
+        if n != self._n_active:
+            self._n_active = n
+            self.n_active_dev.assign(np.array([n], dtype=np.int32))
+            self._raise_speed(float(np.linalg.norm(self.v.numpy()[:n], axis=1).max()) if n else 0.0)
+
+    def _raise_speed(self, speed: float) -> None:
+        cur = float(self.max_speed.numpy()[0])
+        if speed > cur:
+            self.max_speed.assign(np.array([speed], dtype=np.float32))
+
+    def set_contacts(self, contacts: list[Contact]) -> None:
+        """Contacts acting from now on (at most MAX_CONTACTS); [] removes them."""
+        if len(contacts) > MAX_CONTACTS:
+            raise SandwarpError(f"at most {MAX_CONTACTS} smears/pours may act at the same time")
+        center = np.zeros((MAX_CONTACTS, 3), np.float32)
+        vel = np.zeros((MAX_CONTACTS, 3), np.float32)
+        params = np.zeros((MAX_CONTACTS, 4), np.float32)
+        for i, c in enumerate(contacts):
+            center[i], vel[i] = c.center, c.velocity
+            params[i] = (c.radius, c.top, c.strength, 1.0)
+        self.contact_center.assign(center)
+        self.contact_velocity.assign(vel)
+        self.contact_params.assign(params)
+
+    def set_freeze(self, active: bool, safe_radius: float = 0.0, speed_threshold: float = 0.0) -> None:
+        """Freeze slow particles farther than ``safe_radius`` (m) from every contact (speed in m/s)."""
+        self.freeze.assign(np.array([[1.0 if active else 0.0, safe_radius, speed_threshold]], np.float32))
+
+    def emit_pour(self, head0, head1, span: float, radius: float, speed0: float, count: int,
+                  particle_volume: float, color, seed: int) -> None:
+        """Append ``count`` poured particles (see ``kernels.sand_tools.emit_pour``; SI units)."""
+        count = int(count)
+        if count <= 0:
+            return
+        start = self._n_active
+        if start + count > self.capacity:
+            raise SandwarpError(f"solver: pour needs {start + count} particles, capacity is {self.capacity}")
+        lo, hi = self.domain.interior()
+        wp.launch(sand_tools.emit_pour, dim=count, device=self.device,
+                  inputs=[self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.vol, start,
+                          int(seed), wp.vec3(*head0), wp.vec3(*head1), float(span), float(radius), float(speed0),
+                          float(self.config.gravity), float(particle_volume), wp.vec3(*lo), wp.vec3(*hi)])
+        self.stroke[start:start + count] = -1
+        self.gaussian[start:start + count] = -1
+        self.color[start:start + count] = np.asarray(color, np.float32)
+        self._n_active = start + count
+        self.n_active_dev.assign(np.array([self._n_active], dtype=np.int32))
+        self._raise_speed(float(speed0) + self.config.gravity * float(span))
+
+    # -- stepping -------------------------------------------------------------------------
+
+    def _launch_step(self) -> None:
+        d, mat, cfg, dom = self.device, self.material, self.config, self.domain
+        origin = wp.vec3(*dom.origin)
+        wp.launch(mpm.choose_dt, dim=1, device=d,
+                  inputs=[self.max_speed, self.clock, self.t_stop, self.dt, self.step_count, self.contact_center,
+                          self.contact_velocity, float(dom.dx), float(mat.wave_speed), float(cfg.cfl),
+                          float(cfg.dt_min), float(cfg.dt_max)])
+        wp.launch(mpm.clear_grid, dim=tuple(dom.resolution), device=d, inputs=[self.grid_mv, self.grid_m, self.dt])
+        wp.launch(mpm.p2g, dim=self.capacity, device=d,
+                  inputs=[self.x, self.v, self.affine, self.stress, self.vol, self.n_active_dev, self.dt,
+                          float(mat.density), origin, float(dom.dx), self.grid_mv, self.grid_m])
+        wp.launch(mpm.grid_update, dim=tuple(dom.resolution), device=d,
+                  inputs=[self.grid_mv, self.grid_m, self.dt, wp.vec3(0.0, 0.0, -cfg.gravity), origin, float(dom.dx),
+                          int(dom.floor_index), float(cfg.floor_friction), int(cfg.walls), self.contact_center,
+                          self.contact_velocity, self.contact_params])
+        wp.launch(mpm.g2p, dim=self.capacity, device=d,
+                  inputs=[self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.n_active_dev,
+                          self.dt, self.grid_mv, origin, float(dom.dx), float(mat.mu), float(mat.lam),
+                          float(mat.cone_alpha), float(mat.tip_strain), self.freeze, self.contact_center,
+                          self.contact_params, self.max_speed, self.bad])
+
+    def _launch_batch(self) -> None:
+        n = self.config.substeps_per_launch
+        if not self._use_graph:
+            for _ in range(n):
+                self._launch_step()
+            return
+        if self._graph is None:
+            with wp.ScopedDevice(self.device):
+                wp.load_module(mpm, device=self.device)
+                with wp.ScopedCapture(device=self.device) as capture:
+                    for _ in range(n):
+                        self._launch_step()
+            self._graph = capture.graph
+        wp.capture_launch(self._graph)
+
+    def advance(self, t_stop: float, progress=None) -> None:
+        """Step until the clock reads ``t_stop`` (s).  ``progress(t)`` is called after every batch."""
+        if t_stop <= self.time:
+            return
+        self.t_stop.assign(np.array([t_stop], dtype=np.float32))
+        while True:
+            self._launch_batch()
+            clock, bad = float(self.clock.numpy()[0]), int(self.bad.numpy()[0])
+            if bad:
+                raise SimulationError(f"simulation became unstable (non-finite values) near t = {clock:.4g} s "
+                                      f"after {self.steps} steps; lower the CFL number or soften the material")
+            if progress is not None:
+                progress(clock)
+            if clock >= np.float32(t_stop):
+                return
+
+    @property
+    def time(self) -> float:
+        """Simulated time, s."""
+        return float(self.clock.numpy()[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.step_count.numpy()[0])
+
+    @property
+    def last_dt(self) -> float:
+        return float(self.dt.numpy()[0])
+
+    # -- reading the state ----------------------------------------------------------------
+
+    def positions(self) -> np.ndarray:
+        """(n_active, 3) float32, m."""
+        return self.x.numpy()[: self._n_active]
+
+    def velocities(self) -> np.ndarray:
+        """(n_active, 3) float32, m/s."""
+        return self.v.numpy()[: self._n_active]
+
+    def volumes(self) -> np.ndarray:
+        return self.vol.numpy()[: self._n_active]
+
+    def grid_mass(self) -> float:
+        """Total nodal mass (kg) of the last step's particle-to-grid transfer."""
+        total = wp.zeros(1, dtype=float, device=self.device)
+        wp.launch(mpm.grid_mass_total, dim=tuple(self.domain.resolution), device=self.device,
+                  inputs=[self.grid_m, total])
+        return float(total.numpy()[0])
+
+    def to_particles(self, meta: dict | None = None) -> Particles:
+        """The active particles as a ``Particles`` (for final.npz)."""
+        n = self._n_active
+        return Particles(positions=self.positions().copy(), velocities=self.velocities().copy(),
+                         volumes=self.volumes().copy(), stroke=self.stroke[:n].copy(),
+                         gaussian=self.gaussian[:n].copy(), color=self.color[:n].copy(), domain=self.domain,
+                         material=self.material, background=self.background.copy(), meta=dict(meta or {}))
