@@ -7,7 +7,7 @@ import contextlib
 import torch
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no greeting or per-module load lines
 _initialised = False
 
 
