@@ -40,6 +40,9 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
     from sandwarp.metrics.evaluate import evaluate_process
     from sandwarp.process_io import read_process
 
+    for output in (json_out, plot_out):
+        if output is not None:
+            _check_output(output)
     frames = read_process(process)
     target_image = load_image(target)
     reference_frames = read_process(reference) if reference is not None else None
@@ -48,6 +51,13 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
         frames, target_image, reference_frames, lpips=lpips_net, inception=inception_net,
         progress=lambda it, desc: tqdm(it, desc=desc, leave=False, disable=None))
     _print_report(result, process, reference)
+    try:
+        _write_outputs(result, json_out, plot_out)
+    except OSError as exc:
+        raise SandwarpError(f"cannot write {exc.filename or 'output'}: {exc.strerror or exc}") from None
+
+
+def _write_outputs(result, json_out, plot_out) -> None:
     if json_out is not None:
         from sandwarp.atomic import write_text
 
@@ -62,6 +72,25 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
         title = f"DDC {result.ddc:.4f}" if result.ddc is not None else "distance to final"
         save_curve_plot(plot_out, curves, result.distance, title)
         click.echo(f"plot: {plot_out}")
+
+
+def _check_output(path: Path) -> None:
+    """Refuse, before any work, an output file that is a folder or whose nearest existing folder
+    does not take a new file (tried with a temporary file)."""
+    import os
+    import tempfile
+
+    if path.is_dir():
+        raise SandwarpError(f"output {path} is a folder")
+    parent = next((p for p in path.absolute().parents if p.exists()), None)
+    try:
+        if parent is None or not parent.is_dir():
+            raise OSError("no folder to write into")
+        fd, probe = tempfile.mkstemp(prefix=".sandwarp-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SandwarpError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 def _load_networks(lpips_weights, inception_weights, device):

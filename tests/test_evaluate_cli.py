@@ -160,3 +160,10 @@ def test_lpips_weights(scene, capsys):
     assert code == 1
     assert error_lines(err)[-1].startswith("Error: LPIPS weights") and "lin2.model.1.weight has shape" in err
     assert not (tmp / "w.json").exists()
+
+
+def test_unwritable_output_is_refused_before_work(scene, capsys):
+    tmp, _ = scene
+    code, _, err = run(["evaluate", tmp / "frames", "--target", tmp / "target.png",
+                        "--json", tmp / "target.png" / "r.json"], capsys)
+    assert code == 1 and error_lines(err)[0].startswith("Error: cannot write")

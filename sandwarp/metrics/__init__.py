@@ -5,10 +5,11 @@
 * ``process``: ``distance_curve`` (per-frame distance to the last frame), ``ddc``.
 * ``perceptual``: ``load_lpips``/``LPIPS`` and ``load_inception``/``InceptionFeatures``, ``fid``,
   ``patch_fid`` (network code in plain torch, user-given weights).
-* ``evaluate``: ``evaluate_process``, everything ``sandwarp evaluate`` reports.
+* ``evaluate``: ``score_image`` (one image vs its target) and ``evaluate_process``, everything
+  ``sandwarp evaluate`` reports.
 """
 
-from sandwarp.metrics.evaluate import Evaluation, evaluate_process, match_target
+from sandwarp.metrics.evaluate import Evaluation, evaluate_process, match_target, score_image
 from sandwarp.metrics.image import psnr, ssim
 from sandwarp.metrics.perceptual import LPIPS, InceptionFeatures, fid, load_inception, load_lpips, patch_fid
 from sandwarp.metrics.process import WEIGHT_FREE_DISTANCE, ddc, distance_curve, dtw, normalised_curve, one_minus_ssim
@@ -17,5 +18,5 @@ from sandwarp.metrics.texture import glcm_stats, gtc
 __all__ = [
     "Evaluation", "InceptionFeatures", "LPIPS", "WEIGHT_FREE_DISTANCE", "ddc", "distance_curve", "dtw",
     "evaluate_process", "fid", "glcm_stats", "gtc", "load_inception", "load_lpips", "match_target",
-    "normalised_curve", "one_minus_ssim", "patch_fid", "psnr", "ssim",
+    "normalised_curve", "one_minus_ssim", "patch_fid", "psnr", "score_image", "ssim",
 ]

@@ -64,6 +64,13 @@ def match_target(target: np.ndarray, height: int, width: int) -> tuple[np.ndarra
     return np.clip(resized, 0.0, 1.0), True
 
 
+def score_image(generated: np.ndarray, target: np.ndarray, lpips: LPIPS | None = None) -> dict[str, float | None]:
+    """{psnr (dB), ssim, gtc, lpips (None without a network)} of a (H, W, 3) float [0, 1] image
+    against a target of the same size."""
+    return {"psnr": psnr(generated, target), "ssim": ssim(generated, target), "gtc": gtc(generated, target),
+            "lpips": lpips.distance(generated, target) if lpips is not None else None}
+
+
 def evaluate_process(frames: np.ndarray, target: np.ndarray, reference: np.ndarray | None = None,
                      lpips: LPIPS | None = None, inception: InceptionFeatures | None = None,
                      progress: Progress | None = None) -> Evaluation:
@@ -84,10 +91,8 @@ def evaluate_process(frames: np.ndarray, target: np.ndarray, reference: np.ndarr
     target, resized = match_target(target, height, width)
     final = as_float_frame(frames[-1])
     skipped: dict[str, str] = {}
-    scores: dict[str, float | None] = {"psnr": psnr(final, target), "ssim": ssim(final, target),
-                                       "gtc": gtc(final, target), "lpips": None}
+    scores = score_image(final, target, lpips)
     if lpips is not None:
-        scores["lpips"] = lpips.distance(final, target)
         against, distance = lpips.against, "lpips"
     else:
         skipped["lpips"] = "no LPIPS weights given"
