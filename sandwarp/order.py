@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from sandwarp.errors import SandwarpError
@@ -135,6 +137,17 @@ def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:
 def order_strokes(strokes: Strokes, plan=None) -> Strokes:
     """The strokes with ``order`` set by ``drawing_order``."""
     return strokes.with_order(drawing_order(strokes, plan))
+
+
+def classify_and_order(strokes: Strokes, plan=None) -> Strokes:
+    """After a fit: ``region``/``layer`` from the plan's stroke classifier (kept as they are
+    without a plan), then ``order`` by ``drawing_order``."""
+    if plan is not None:
+        from sandwarp.plan.classify import classify_strokes
+
+        region, layer = classify_strokes(strokes, plan)
+        strokes = replace(strokes, region=region, layer=layer)
+    return order_strokes(strokes, plan)
 
 
 def travel(strokes: Strokes, order: np.ndarray | None = None) -> float:

@@ -129,3 +129,15 @@ def test_without_plan_layers_go_back_to_front():
     order = drawing_order(s)
     for lo in (0, 1):
         assert order[s.layer == lo].max() < order[s.layer == lo + 1].min()
+
+
+def test_classify_and_order_after_a_fit():
+    from sandwarp.order import classify_and_order
+
+    plan = two_region_plan()
+    s = random_strokes(n=80, seed=17)
+    out = classify_and_order(s, plan)
+    region, layer = classify_strokes(s, plan)
+    assert np.array_equal(out.region, region) and np.array_equal(out.layer, layer)
+    assert np.array_equal(out.order, drawing_order(out, plan))
+    assert background_first_share(out.order, out.layer) == 1.0

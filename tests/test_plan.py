@@ -311,3 +311,24 @@ def test_sam_refines_subject_masks_with_a_predictor(tmp_path, monkeypatch):
     assert "vit_l" in out.notes[-1]
     reviewed = review_plan(out)
     assert np.all(reviewed.masks().sum(axis=0) == 1)
+
+
+# ------------------------------------------------------------------------- fit initialisation
+
+def test_stroke_budget_follows_area_and_detail():
+    from sandwarp.plan import background_mask, sample_in_region, stroke_budget
+
+    h, w = 60, 80
+    left = np.zeros((h, w), bool)
+    left[:, :40] = True
+    plan = Plan(h, w, [Region(0, "flat", 0, 0, "fill", left), Region(1, "busy", 1, 1, "contour", ~left)])
+    image = np.full((h, w, 3), 0.5, np.float32)
+    image[:, 40:] = ((np.indices((h, 40)) // 4).sum(0) % 2)[..., None]     # a checkerboard on the right
+    budget = stroke_budget(plan, 101, image)
+    assert sum(budget.values()) == 101 and budget[1] > 3 * budget[0] >= 3
+    assert stroke_budget(plan, 100) == {0: 50, 1: 50}                     # area alone
+    pts = sample_in_region(plan, 1, 500, np.random.default_rng(0))
+    assert pts.shape == (500, 2) and np.all(pts[:, 0] >= 40) and np.all(pts[:, 0] < 80)
+    big = sample_in_region(plan, 1, 50, np.random.default_rng(0), height=120, width=160)
+    assert np.all(big[:, 0] >= 80)
+    assert np.array_equal(background_mask(plan), left)

@@ -1,8 +1,9 @@
 """Semantic planning (METHOD §2): regions with layers, methods and a drawing order.
 
 ``make_plan(image)`` runs the classical planner and the reviewer (and SAM when asked);
-``save_plan``/``load_plan`` read and write ``plan.json``; ``classify_strokes`` gives fitted
-strokes their region and layer.
+``save_plan``/``load_plan`` read and write ``plan.json``; ``stroke_budget`` and
+``sample_in_region`` place a fit's initial strokes; ``classify_strokes`` gives fitted strokes
+their region and layer.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sandwarp.plan.budget import background_mask, sample_in_region, stroke_budget
 from sandwarp.plan.classify import classify_strokes
 from sandwarp.plan.planfile import METHODS, PLAN_FORMAT, Plan, Region, load_plan, save_plan
 from sandwarp.plan.regions import decompose
@@ -36,5 +38,6 @@ def make_plan(image: np.ndarray, sam_checkpoint: str | Path | None = None, sam_d
     return review_plan(plan, min_area_fraction=min_area_fraction)
 
 
-__all__ = ["METHODS", "PLAN_FORMAT", "Plan", "Region", "classify_strokes", "decompose", "load_plan",
-           "make_plan", "refine_with_sam", "review_plan", "save_plan"]
+__all__ = ["METHODS", "PLAN_FORMAT", "Plan", "Region", "background_mask", "classify_strokes", "decompose",
+           "load_plan", "make_plan", "refine_with_sam", "review_plan", "sample_in_region", "save_plan",
+           "stroke_budget"]
