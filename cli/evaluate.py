@@ -125,8 +125,11 @@ def _print_report(result, process, reference) -> None:
         why = result.skipped.get(name.lower())
         click.echo(f"  {name:<6} {value:>10}  {('skipped: ' + why) if why else note}")
     click.echo(f"process (distance to final: {result.distance})")
-    ddc_note = result.skipped.get("ddc") or (f"vs {reference}, {len(result.reference_curve)} frames")
-    click.echo(f"  {'DDC':<6} {_fmt(result.ddc, '.4f'):>10}  {('skipped: ' + ddc_note) if result.ddc is None else ddc_note}")
+    if result.ddc is None:
+        ddc_note = "skipped: " + result.skipped["ddc"]
+    else:
+        ddc_note = f"vs {reference}, {len(result.reference_curve)} frames, lower is better"
+    click.echo(f"  {'DDC':<6} {_fmt(result.ddc, '.4f'):>10}  {ddc_note}")
     step = max(1, int(np.ceil(result.frames / CURVE_ROWS)))
     shown = sorted(set(range(0, result.frames, step)) | {result.frames - 1})
     every = f" (every {step} frames; --plot draws them all)" if step > 1 else ""
