@@ -7,31 +7,45 @@ from pathlib import Path
 import click
 
 from sandwarp.errors import SandwarpError
+from sandwarp.images import load_image, resize_long_side
 from sandwarp.strokes import load_strokes
 from sandwarp.video import check_frames_dir, check_video_path, process_frames, schedule_from_order, write_video
 from sandwarp.warp_bridge import resolve_device
 
 
-def _physical_frames(source: Path, strokes_path: Path | None, n_frames: int, size, device: str, marker: bool):
-    """Frames of the physical (MPM sand) process, from the physics package."""
+def _pour_frames(strokes_path: Path, n_frames: int, size, device: str, marker: bool):
+    """Frames of the strokes poured as simulated sand, from the physics package."""
     try:
         from sandwarp.physics.pour_process import physical_process_frames
     except ImportError:
-        raise SandwarpError("the physical process video is not available in this build "
-                            "(sandwarp.physics.pour_process.physical_process_frames is missing)") from None
-    if strokes_path is None:
-        raise SandwarpError(f"{source} holds no strokes.npz to pour")
+        raise SandwarpError("--physics needs sandwarp.physics.pour_process.physical_process_frames, "
+                            "which this build does not have") from None
     strokes = load_strokes(strokes_path, require_order=True)
     return physical_process_frames(strokes, n_frames=n_frames, size=size, device=device, marker=marker)
+
+
+def _sim_dir_frames(sim_dir: Path, size):
+    """(frames iterator, count, fps) of the frames a ``sandwarp simulate`` run wrote."""
+    from sandwarp.physics.simulate import sim_frames
+
+    paths, fps = sim_frames(sim_dir)
+
+    def frames():
+        for p in paths:
+            rgb = load_image(p)
+            yield resize_long_side(rgb, size) if size else rgb
+
+    return frames(), len(paths), fps
 
 
 @click.command("render-video")
 @click.argument("source", type=click.Path(path_type=Path))
 @click.option("-o", "--out", "out", required=True, type=click.Path(path_type=Path),
               help="Video file: .mp4 (H.264, plays in browsers) or .gif.")
-@click.option("--fps", type=click.FloatRange(1, 240), default=30.0, show_default=True, help="Frames per second.")
+@click.option("--fps", type=click.FloatRange(1, 240), default=None,
+              help="Frames per second [default: 30; a simulation's own rate for SIM_DIR].")
 @click.option("--seconds", type=click.FloatRange(0.1, 3600), default=10.0, show_default=True,
-              help="Length of the video.")
+              help="Length of the drawing video (a SIM_DIR is shown frame for frame).")
 @click.option("--hold", type=click.FloatRange(0, 60), default=1.0, show_default=True,
               help="Seconds the finished picture stays at the end (at most half the video).")
 @click.option("--size", type=click.IntRange(16, 8192), default=None,
@@ -42,7 +56,7 @@ def _physical_frames(source: Path, strokes_path: Path | None, n_frames: int, siz
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
 @click.option("--physics", is_flag=True, help="Pour the strokes as simulated sand (MPM) instead of the 2D rendering.")
 def render_video(source, out, fps, seconds, hold, size, frames_dir, marker, device, physics):
-    """Render the drawing process of SOURCE (strokes.npz, a fit folder, or a simulation folder)."""
+    """Render the drawing process of SOURCE: a strokes.npz, a fit folder, or a SIM_DIR from `sandwarp simulate`."""
     check_video_path(out)
     if frames_dir is not None:
         check_frames_dir(frames_dir)
@@ -50,24 +64,30 @@ def render_video(source, out, fps, seconds, hold, size, frames_dir, marker, devi
         device = resolve_device(device)
     except ValueError as exc:
         raise SandwarpError(str(exc)) from None
-    n_frames = max(2, round(fps * seconds))
-    if source.is_dir():
-        strokes_path = source / "strokes.npz" if (source / "strokes.npz").is_file() else None
-        is_sim = (source / "final.npz").is_file()
-        if not is_sim and strokes_path is None:
-            raise SandwarpError(f"{source} holds neither strokes.npz (a fit) nor final.npz (a simulation)")
-    elif source.is_file():
-        strokes_path, is_sim = source, False
+    if source.is_dir() and (source / "sim.json").is_file():
+        if physics:
+            raise SandwarpError("--physics pours strokes; a simulation folder is rendered as it is")
+        frames, n_frames, sim_fps = _sim_dir_frames(source, size)
+        fps = fps or sim_fps
+        label = f"simulation {source}"
     else:
-        raise SandwarpError(f"strokes file not found: {source}")
-    if physics or is_sim:
-        frames = _physical_frames(source, strokes_path, n_frames, size, device, marker)
-        label = "physical"
-    else:
-        strokes = load_strokes(strokes_path, require_order=True)
-        schedule = schedule_from_order(strokes, hold=min(hold / seconds, 0.5))
-        frames = process_frames(strokes, schedule, n_frames, size=size, device=device, marker=marker, as_uint8=True)
-        label = f"{strokes.n_strokes} strokes"
+        if source.is_dir():
+            if not (source / "strokes.npz").is_file():
+                raise SandwarpError(f"{source} holds neither strokes.npz (a fit) nor sim.json (a simulation)")
+            source = source / "strokes.npz"
+        elif not source.is_file():
+            raise SandwarpError(f"strokes file not found: {source}")
+        fps = fps or 30.0
+        n_frames = max(2, round(fps * seconds))
+        if physics:
+            frames = _pour_frames(source, n_frames, size, device, marker)
+            label = "poured sand"
+        else:
+            strokes = load_strokes(source, require_order=True)
+            schedule = schedule_from_order(strokes, hold=min(hold / seconds, 0.5))
+            frames = process_frames(strokes, schedule, n_frames, size=size, device=device, marker=marker,
+                                    as_uint8=True)
+            label = f"{strokes.n_strokes} strokes"
     click.echo(f"device: {device}; {n_frames} frames at {fps:g} fps ({label})", err=True)
     write_video(frames, out, fps=fps, total=n_frames, frames_dir=frames_dir)
     click.echo(f"{'video':>15}: {out}")

@@ -256,3 +256,35 @@ def test_cli_render_video_bad_input(tmp_path, capsys, case):
     assert len(lines) == 1 and lines[0].startswith("Error: "), err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
     assert not out.exists()
+
+
+def test_cli_render_video_of_a_simulation_folder(tmp_path, capsys):
+    import json
+
+    from sandwarp.images import save_png
+    from sandwarp.physics.simulate import SIM_FORMAT
+
+    sim = tmp_path / "sim"
+    (sim / "frames").mkdir(parents=True)
+    for i in range(6):
+        save_png(sim / "frames" / f"{i:05d}.png", np.full((40, 60, 3), 1.0 - 0.1 * i, np.float32))
+    (sim / "sim.json").write_text(json.dumps({"format": SIM_FORMAT, "fps": 12, "frames": 6}))
+    code, _, err = run_cli(["render-video", str(sim), "-o", str(tmp_path / "sim.mp4"), "--size", "120",
+                            "--device", "cpu"], capsys)
+    assert code == 0, err
+    video = iio.imread(tmp_path / "sim.mp4")
+    assert video.shape == (6, 80, 120, 3)
+    assert abs(int(video[-1].mean()) - 128) < 4
+    assert iio.immeta(tmp_path / "sim.mp4")["fps"] == 12
+
+
+def test_cli_physics_flag(tmp_path, capsys):
+    import importlib.util
+
+    save_strokes(tmp_path / "strokes.npz", make_strokes())
+    if importlib.util.find_spec("sandwarp.physics.pour_process") is not None:
+        pytest.skip("the pour process exists; its own tests cover it")
+    code, _, err = run_cli(["render-video", str(tmp_path / "strokes.npz"), "-o", str(tmp_path / "v.mp4"),
+                            "--physics", "--device", "cpu"], capsys)
+    assert code == 1 and err.strip().startswith("Error: ") and "physical_process_frames" in err
+    assert not (tmp_path / "v.mp4").exists()
