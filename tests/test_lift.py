@@ -1,0 +1,134 @@
+"""Lifting strokes to particles: the render before any step, mass and counts, shapes, CLI."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sandwarp.cli.main import main
+from sandwarp.errors import SandwarpError
+from sandwarp.physics.lift import CUTOFF_Q, kernel_area, lift_strokes, sampling_density
+from sandwarp.physics.particles import load_particles
+from sandwarp.physics.render import render_top
+from sandwarp.render import render_strokes
+from sandwarp.strokes import Strokes, save_strokes
+
+
+def make_strokes(h=64, w=96, n=12, k=8, seed=0, alpha=(0.1, 0.5), size=(2.0, 5.0), margin=5.0):
+    """n straight strokes of k kernels with random direction, scale and opacity."""
+    rng = np.random.default_rng(seed)
+    means, angles = [], []
+    for _ in range(n):
+        p0 = rng.uniform([margin, margin], [w - margin, h - margin])
+        d = rng.normal(size=2)
+        d /= np.linalg.norm(d)
+        pts = np.clip(p0 + np.arange(k)[:, None] * 2.5 * d, margin, [w - margin, h - margin])
+        means.append(pts)
+        angles.append(np.full(k, math.atan2(d[1], d[0])))
+    return Strokes(height=h, width=w, background=np.ones(3, np.float32),
+                   absorption=np.array([0.8, 0.85, 0.9], np.float32), offsets=(np.arange(n + 1) * k).astype(np.int32),
+                   means=np.concatenate(means).astype(np.float32), angles=np.concatenate(angles).astype(np.float32),
+                   scales=rng.uniform(*size, (n, 2)).astype(np.float32),
+                   opacity=rng.uniform(*alpha, n).astype(np.float32), region=np.full(n, -1, np.int32),
+                   layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32))
+
+
+def psnr(a, b):
+    return 10 * math.log10(1.0 / float(np.mean((a - b) ** 2)))
+
+
+def test_sampling_density_formula():
+    np.testing.assert_allclose(sampling_density([0.0, 1.0]), [0.0, 1.0])
+    a = np.array([0.2, 0.7])
+    np.testing.assert_allclose(sampling_density(a), (1 - np.exp(-a)) / (1 - np.exp(-1)))
+
+
+def test_lifted_render_looks_like_the_2d_render():
+    strokes = make_strokes()
+    particles = lift_strokes(strokes, budget=20_000, seed=1)
+    reference = render_strokes(strokes)
+    lifted = render_top(particles)
+    assert psnr(lifted, reference) > 30.0
+    # and it is the strokes, not any picture: another set of strokes is far off
+    assert psnr(render_top(lift_strokes(make_strokes(seed=5), budget=20_000)), reference) < 20.0
+
+
+def test_mass_and_counts_follow_density_and_area():
+    strokes = make_strokes(size=(1.0, 2.0), margin=8.0)  # every kernel lies wholly on the canvas
+    budget, thickness = 30_000, 1e-3
+    p = lift_strokes(strokes, budget=budget, seed=2, thickness=thickness)
+    assert p.count <= budget
+    wpp = p.domain.world_per_pixel
+    stroke_of = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    expected = thickness * sampling_density(strokes.opacity)[stroke_of] * kernel_area(
+        strokes.scales[stroke_of].astype(np.float64)) * wpp**2
+    per_kernel = np.bincount(p.gaussian, weights=p.volumes.astype(np.float64), minlength=strokes.n_kernels)
+    np.testing.assert_allclose(per_kernel, expected, rtol=1e-5)
+    counts = np.bincount(p.gaussian, minlength=strokes.n_kernels)
+    unit = np.median(p.volumes)
+    np.testing.assert_allclose(counts, np.maximum(1, np.rint(expected / unit)), atol=1)
+    assert np.all(p.stroke == stroke_of[p.gaussian])
+    assert p.masses.sum() == pytest.approx(p.material.density * expected.sum(), rel=1e-5)
+    # at rest on the table, below the full column
+    assert p.positions[:, 2].min() >= 0 and np.all(p.velocities == 0)
+
+
+def test_particles_follow_each_kernels_shape():
+    s, angle = (6.0, 2.0), 0.6
+    strokes = Strokes(height=64, width=64, background=np.ones(3, np.float32), absorption=np.full(3, 0.8, np.float32),
+                      offsets=np.array([0, 1], np.int32), means=np.array([[32.0, 30.0]], np.float32),
+                      angles=np.array([angle], np.float32), scales=np.array([s], np.float32),
+                      opacity=np.array([0.6], np.float32), region=np.array([-1], np.int32),
+                      layer=np.array([0], np.int32), order=np.array([0], np.int32))
+    p = lift_strokes(strokes, budget=20_000, seed=0)
+    xy = p.positions[:, :2] / p.domain.world_per_pixel
+    np.testing.assert_allclose(xy.mean(axis=0), [32.0, 30.0], atol=0.02)
+    # covariance of the compact profile: Σ · E[q] / 2, E[q] its mean squared Mahalanobis radius
+    q = np.linspace(0, CUTOFF_Q, 100_001)
+    g = np.exp(-q / 2) - np.exp(-CUTOFF_Q / 2)
+    mean_q = float((q * g).sum() / g.sum())
+    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    sigma = rot @ np.diag(np.square(s)) @ rot.T * mean_q / 2
+    np.testing.assert_allclose(np.cov(xy.T), sigma, rtol=0.01, atol=0.01)
+    q_samples = np.einsum("ni,ij,nj->n", xy - [32, 30], np.linalg.inv(rot @ np.diag(np.square(s)) @ rot.T), xy - [32, 30])
+    assert q_samples.max() <= CUTOFF_Q + 1e-3
+
+
+def test_lift_is_seeded():
+    strokes = make_strokes(n=4)
+    a = lift_strokes(strokes, budget=3000, seed=7)
+    b = lift_strokes(strokes, budget=3000, seed=7)
+    c = lift_strokes(strokes, budget=3000, seed=8)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert not np.array_equal(a.positions, c.positions)
+
+
+def test_budget_below_kernel_count_is_refused():
+    strokes = make_strokes(n=4, k=8)
+    with pytest.raises(SandwarpError, match="budget"):
+        lift_strokes(strokes, budget=10)
+
+
+def test_lift_cli_writes_particles_and_refuses_bad_input(tmp_path, capsys):
+    strokes = tmp_path / "strokes.npz"
+    save_strokes(strokes, make_strokes(n=4))
+    out = tmp_path / "particles.npz"
+    main(["lift", str(strokes), "-o", str(out), "--budget", "4000", "--seed", "3"])
+    p = load_particles(out)
+    assert 0 < p.count <= 4000 and p.meta["seed"] == 3
+
+    wrong = tmp_path / "wrong.npz"
+    with np.load(strokes) as z:
+        data = {k: z[k] for k in z.files}
+    np.savez(wrong, **{**data, "format": np.array("sandwarp.strokes/9")})
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a zip")
+    for source, extra in ((tmp_path / "missing.npz", []), (wrong, []), (garbage, []), (strokes, ["--budget", "5"])):
+        target = tmp_path / f"out_{source.stem}_{len(extra)}.npz"
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exc:
+            main(["lift", str(source), "-o", str(target), *extra])
+        assert exc.value.code == 1
+        assert capsys.readouterr().err.strip().splitlines()[-1].startswith("Error: ")
+        assert not target.exists()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["garbage.npz", "particles.npz", "strokes.npz", "wrong.npz"]

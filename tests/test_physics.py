@@ -1,0 +1,275 @@
+"""The MPM sand solver, its tools and simulate/edits I/O on small scenes (CPU, and CUDA when present)."""
+
+import json
+
+import numpy as np
+import pytest
+import warp as wp
+
+from sandwarp.cli.main import main
+from sandwarp.errors import SandwarpError
+from sandwarp.physics.config import SimConfig
+from sandwarp.physics.edits import parse_edits
+from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.particles import Domain, Particles, load_particles, save_particles
+from sandwarp.physics.render import column_maps
+from sandwarp.physics.simulate import sim_frames, simulate
+from sandwarp.physics.solver import MPMSolver
+
+HAS_CUDA = wp.is_cuda_available()
+
+
+def block(domain, lo, hi, spacing, velocity=None, material=None):
+    """Sand filling the box lo..hi (m) at rest density, one particle per spacing³ cell."""
+    axes = [np.arange(a + spacing / 2, b, spacing) for a, b in zip(lo, hi)]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+    m = len(x)
+    v = np.zeros((m, 3), np.float32) if velocity is None else velocity(x).astype(np.float32)
+    return Particles(positions=x, velocities=v, volumes=np.full(m, spacing**3, np.float32),
+                     stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
+                     color=np.full((m, 3), 500.0, np.float32), domain=domain, material=material or SandMaterial())
+
+
+def air_domain():
+    """16 × 16 × 16 cm box of 1 cm cells."""
+    return Domain.around_canvas((16, 16), 0.01, 0.01, 0.16)
+
+
+def test_free_fall_matches_half_g_t_squared(device):
+    p = block(air_domain(), (0.05, 0.05, 0.09), (0.11, 0.11, 0.13), 0.005)
+    sol = MPMSolver(p, SimConfig(), device)
+    t = 0.1
+    sol.advance(t)
+    assert sol.time == pytest.approx(t, abs=1e-6)
+    drop = float(np.mean(sol.positions()[:, 2] - p.positions[:, 2]))
+    # symplectic Euler: z = −g (t² + t·dt) / 2, dt the (CFL) step
+    dt_bound = SimConfig().cfl * 0.01 / p.material.wave_speed
+    assert -0.5 * 9.81 * (t * t + t * dt_bound) * 1.001 <= drop <= -0.5 * 9.81 * t * t * 0.999
+    np.testing.assert_allclose(sol.velocities()[:, 2], -9.81 * t, rtol=1e-3)
+    # a rigid fall: no relative motion
+    assert np.ptp(sol.positions() - p.positions, axis=0).max() < 1e-4
+
+
+def test_momentum_changes_only_by_gravity_and_mass_is_conserved(device):
+    centre = np.array([0.08, 0.08, 0.09])
+    rng = np.random.default_rng(3)
+
+    def squeeze(x):  # converging + random velocities: internal stresses build up
+        return -2.0 * (x - centre) + rng.normal(0.0, 0.05, size=x.shape)
+
+    p = block(air_domain(), (0.05, 0.05, 0.07), (0.11, 0.11, 0.11), 0.005, velocity=squeeze)
+    cfg = SimConfig(walls=False)
+    sol = MPMSolver(p, cfg, device)
+    mass = p.masses
+    p0 = (mass[:, None] * p.velocities).sum(axis=0)
+    sol.advance(0.02)
+    assert sol.steps > 10
+    p1 = (mass[:, None] * sol.velocities().astype(np.float64)).sum(axis=0)
+    expected = p0 + mass.sum() * np.array([0.0, 0.0, -9.81]) * sol.time
+    scale = np.abs(mass[:, None] * p.velocities).sum(axis=0).max()
+    np.testing.assert_allclose(p1, expected, atol=2e-4 * scale)
+    # stress did act (the block deformed), so the test is not trivially rigid
+    assert np.std(np.linalg.norm(sol.positions() - p.positions, axis=1)) > 1e-4
+    # mass: particle volumes untouched, grid mass of the last step equals particle mass
+    np.testing.assert_array_equal(sol.volumes(), p.volumes)
+    assert sol.grid_mass() == pytest.approx(float(mass.sum()), rel=1e-5)
+
+
+def test_particles_never_leave_the_grid(device):
+    fast = lambda x: np.tile([[3.0, -2.0, -1.0]], (len(x), 1))  # noqa: E731
+    p = block(air_domain(), (0.1, 0.02, 0.02), (0.14, 0.06, 0.05), 0.005, velocity=fast)
+    sol = MPMSolver(p, SimConfig(), device)
+    sol.advance(0.1)
+    lo, hi = p.domain.interior()
+    x = sol.positions()
+    assert np.all(x >= lo - 1e-6) and np.all(x <= hi + 1e-6)
+    assert np.all(x[:, 2] >= 0.0)
+
+
+def radial_slope_degrees(x, centre, bin_width):
+    """Slope of a heap's flank: a line through the 95th-percentile height per radial bin, 20–80 % of the peak."""
+    r = np.hypot(x[:, 0] - centre[0], x[:, 1] - centre[1])
+    edges = np.arange(0.0, r.max() + bin_width, bin_width)
+    idx = np.digitize(r, edges)
+    rc, top = [], []
+    for i in range(1, len(edges)):
+        sel = idx == i
+        if sel.sum() > 5:
+            rc.append(0.5 * (edges[i - 1] + edges[i]))
+            top.append(np.percentile(x[sel, 2], 95))
+    rc, top = np.array(rc), np.array(top)
+    peak = top.max()
+    flank = (top > 0.2 * peak) & (top < 0.8 * peak)
+    return float(np.degrees(np.arctan(-np.polyfit(rc[flank], top[flank], 1)[0])))
+
+
+def test_poured_pile_settles_near_the_friction_angle():
+    dx, side = 0.005, 0.16
+    dom = Domain.around_canvas((32, 32), side / 32, dx, 0.06)
+    material = SandMaterial(friction_angle=32.0)
+    empty = block(dom, (0, 0, 0), (0, 0, 0), 0.01, material=material)
+    count, seconds, batches = 3000, 1.0, 40
+    sol = MPMSolver(empty, SimConfig(), "cpu", capacity=count)
+    head = (side / 2, side / 2, 0.03)
+    emitted, t = 0, 0.0
+    for b in range(batches):
+        t1 = seconds * (b + 1) / batches
+        n = count * (b + 1) // batches - emitted
+        sol.emit_pour(head, head, t1 - t, 0.004, 0.3, n, (dx / 2) ** 3, (1, 1, 1), seed=b)
+        emitted += n
+        sol.advance(t1)
+        t = t1
+    sol.advance(seconds + 0.3)
+    assert np.abs(sol.velocities()).max() < 0.02  # settled
+    slope = radial_slope_degrees(sol.positions(), head, dx / 2)
+    assert abs(slope - material.friction_angle) < 5.0, slope
+
+
+def layer_scene():
+    """A 1 cm layer of sand on a 32 × 24 px canvas of 5 mm pixels."""
+    dom = Domain.around_canvas((24, 32), 0.005, 0.005, 0.04)
+    return block(dom, (0.01, 0.01, 0.0), (0.15, 0.11, 0.01), 0.0025)
+
+
+SMEAR = {"type": "smear", "start": 0.02, "duration": 0.15, "path": [[4, 12], [28, 12]], "radius": 3, "depth": 4,
+         "strength": 1.0}
+
+
+def smear_result(freeze: bool):
+    p = layer_scene()
+    actions = [SMEAR] + ([{"type": "freeze", "start": 0.0, "duration": 1.0, "safe_radius": 6,
+                           "speed_threshold": 0.05}] if freeze else [])
+    edits = parse_edits({"format": "sandwarp.edits/1", "actions": actions}, p.domain.image_size)
+    result = simulate(p, edits, seconds=0.25, progress=False)
+    before, _ = column_maps(p.positions, p.volumes, p.color, p.domain.image_size, 0.005)
+    after, _ = column_maps(result.final.positions, p.volumes, p.color, p.domain.image_size, 0.005)
+    return p, result, before[:, 8:24].mean(axis=1), after[:, 8:24].mean(axis=1)
+
+
+@pytest.mark.parametrize("freeze", [False, True])
+def test_smear_leaves_a_trough_with_heaped_sides(freeze):
+    p, result, before, after = smear_result(freeze)
+    rows = np.arange(24) + 0.5
+    d = np.abs(rows - 12.0)
+    trough = d < 2.0
+    sides = (d > 3.0) & (d < 8.0)
+    assert after[trough].mean() < 0.2 * before[trough].mean()
+    assert after[sides].max() > 1.3 * before[sides].max()
+    assert result.final.count == p.count
+    moved = np.linalg.norm(result.final.positions - p.positions, axis=1)
+    far = np.abs(p.positions[:, 1] - 0.06) > (6 + 2) * 0.005  # beyond R_safe (+2 px) of the whole path
+    if freeze:
+        assert moved[far].max() < 1e-6
+    else:
+        assert np.median(moved[far]) > 1e-5  # without freeze the far sand settles and shifts
+
+
+@pytest.mark.skipif(not HAS_CUDA, reason="needs a CUDA GPU")
+def test_cpu_and_cuda_agree():
+    stats = []
+    for device in ("cpu", "cuda:0"):
+        p = block(air_domain(), (0.05, 0.05, 0.0), (0.09, 0.09, 0.04), 0.005)
+        sol = MPMSolver(p, SimConfig(), device)
+        sol.advance(0.1)
+        x = sol.positions()
+        stats.append(np.concatenate([x.mean(axis=0), x.std(axis=0), [x[:, 2].max()]]))
+        assert sol.steps > 100
+    np.testing.assert_allclose(stats[0], stats[1], atol=2e-4)
+
+
+# -- files and bad input -------------------------------------------------------------------------
+
+
+def test_particles_roundtrip_and_refusals(tmp_path):
+    p = block(air_domain(), (0.05, 0.05, 0.0), (0.07, 0.07, 0.02), 0.005)
+    path = tmp_path / "p.npz"
+    save_particles(path, p)
+    q = load_particles(path)
+    np.testing.assert_array_equal(q.positions, p.positions)
+    assert q.domain == p.domain and q.material == p.material
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    assert str(data["format"]) == "sandwarp.particles/1"
+    assert set(json.loads(str(data["domain"]))) == {"origin", "dx", "resolution", "world_per_pixel", "image_size"}
+    assert set(json.loads(str(data["material"]))) == {"density", "youngs_modulus", "poisson_ratio",
+                                                      "friction_angle", "cohesion"}
+
+    def broken(name, **changes):
+        out = tmp_path / f"{name}.npz"
+        np.savez(out, **{**data, **changes})
+        return out
+
+    bad_pos = data["positions"].copy()
+    bad_pos[3, 1] = np.nan
+    huge = json.loads(str(data["domain"]))
+    huge["resolution"] = [100_000, 100_000, 1000]
+    for name, changes, message in [
+        ("version", {"format": np.array("sandwarp.particles/2")}, "format"),
+        ("nan", {"positions": bad_pos}, "NaN"),
+        ("huge", {"domain": np.array(json.dumps(huge))}, "too large"),
+        ("material", {"material": np.array("{}")}, "material"),
+    ]:
+        with pytest.raises(SandwarpError, match=message):
+            load_particles(broken(name, **changes))
+
+
+def test_domain_too_large_for_device_memory():
+    dom = Domain.around_canvas((16, 16), 0.01, 0.01, 0.16)
+    p = block(dom, (0.05, 0.05, 0.0), (0.07, 0.07, 0.02), 0.005)
+    greedy = SimConfig(node_bytes=2**40)  # as if each node needed a terabyte
+    with pytest.raises(SandwarpError, match="GiB"):
+        MPMSolver(p, greedy, "cpu")
+
+
+@pytest.mark.parametrize("action, message", [
+    ({"type": "wipe", "start": 0, "duration": 1}, "unknown type"),
+    ({**SMEAR, "path": [[4, 12], [40, 12]]}, "leaves"),
+    ({**SMEAR, "radius": -1}, "radius"),
+    ({**SMEAR, "speed": 3}, "unknown field"),
+    ({"type": "pour", "start": 0, "duration": 1, "path": [[1, 1]], "rate": 1, "radius": 1}, "lacks height"),
+])
+def test_bad_edits_are_refused(action, message):
+    with pytest.raises(SandwarpError, match=message):
+        parse_edits({"format": "sandwarp.edits/1", "actions": [action]}, (24, 32))
+
+
+def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
+    p = layer_scene()
+    particles = tmp_path / "particles.npz"
+    save_particles(particles, p)
+    edits = tmp_path / "edits.json"
+    edits.write_text(json.dumps({"format": "sandwarp.edits/1", "actions": [
+        {"type": "pour", "start": 0.0, "duration": 0.02, "path": [[10, 10], [12, 10]], "rate": 20, "radius": 2,
+         "height": 3}]}))
+    out = tmp_path / "sim"
+    main(["simulate", str(particles), "-o", str(out), "--edits", str(edits), "--seconds", "0.04", "--fps", "50",
+          "--device", "cpu"])
+    record = json.loads((out / "sim.json").read_text())
+    assert record["particles"]["final"] > record["particles"]["initial"]  # the pour added sand
+    assert record["mass_kg"]["final"] == pytest.approx(record["mass_kg"]["initial"] + 20e-3 * 0.02, rel=0.05)
+    frames, fps = sim_frames(out)
+    assert len(frames) == 3 and fps == 50.0
+    assert (out / "final.png").is_file() and (out / "oblique.png").is_file()
+    assert load_particles(out / "final.npz").count == record["particles"]["final"]
+
+    bad_edits = tmp_path / "bad.json"
+    bad_edits.write_text(json.dumps({"format": "sandwarp.edits/1", "actions": [{"type": "wipe", "start": 0,
+                                                                                 "duration": 1}]}))
+    nan = tmp_path / "nan.npz"
+    with np.load(particles) as z:
+        data = {k: z[k] for k in z.files}
+    data["velocities"] = data["velocities"].copy()
+    data["velocities"][0, 0] = np.inf
+    np.savez(nan, **data)
+    for args in (["simulate", str(nan), "-o", str(tmp_path / "sim_nan")],
+                 ["simulate", str(particles), "-o", str(tmp_path / "sim_bad"), "--edits", str(bad_edits)],
+                 ["simulate", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "sim_missing")]):
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exc:
+            main(args)
+        assert exc.value.code == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("Error: ")
+        assert not (tmp_path / args[3].split("/")[-1]).exists()
+    assert sorted(x.name for x in tmp_path.iterdir()) == sorted(["particles.npz", "edits.json", "sim", "bad.json",
+                                                                  "nan.npz"])
