@@ -14,14 +14,14 @@ from sandwarp.warp_bridge import resolve_device
 
 
 def _pour_frames(strokes_path: Path, n_frames: int, size, device: str, marker: bool):
-    """Frames of the strokes poured as simulated sand, from the physics package."""
-    try:
-        from sandwarp.physics.pour_process import physical_process_frames
-    except ImportError:
-        raise SandwarpError("--physics needs sandwarp.physics.pour_process.physical_process_frames, "
-                            "which this build does not have") from None
+    """Frames of the strokes poured as simulated sand (``physics.pour_process``), resized to ``size``."""
+    from sandwarp.physics.pour_process import physical_process_frames
+
     strokes = load_strokes(strokes_path, require_order=True)
-    return physical_process_frames(strokes, n_frames=n_frames, size=size, device=device, marker=marker)
+    if marker:
+        click.echo("note: the physical process is drawn without a marker", err=True)
+    frames = physical_process_frames(strokes, frames=n_frames, device=device, progress=False)
+    return (resize_long_side(f, size) if size else f for f in frames)
 
 
 def _sim_dir_frames(sim_dir: Path, size):

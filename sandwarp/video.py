@@ -36,7 +36,8 @@ from sandwarp.splat import CUTOFF_SIGMA, TILE, PairCapacity, composite, splat_de
 from sandwarp.strokes import Strokes
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
-MARKER_COLOUR = (0.92, 0.45, 0.12)   # the falling-sand marker, RGB
+MARKER_COLOUR = (0.92, 0.45, 0.12)   # the falling-sand marker, RGB, …
+MARKER_RING = (0.15, 0.1, 0.05)      # … with a dark rim
 MAX_MARKERS = 64
 
 
@@ -200,20 +201,23 @@ def _new_kernels(offsets: np.ndarray, before: np.ndarray, after: np.ndarray) -> 
 
 
 def _draw_markers(rgb: torch.Tensor, points: np.ndarray, radius: float) -> None:
-    """Blend an anti-aliased disc of MARKER_COLOUR at every (x, y) of ``points`` into (H, W, 3) ``rgb``."""
+    """Blend an anti-aliased dot (MARKER_COLOUR, MARKER_RING rim) at every (x, y) of ``points`` into (H, W, 3) ``rgb``."""
     h, w = rgb.shape[:2]
     colour = torch.tensor(MARKER_COLOUR, dtype=rgb.dtype, device=rgb.device)
+    ring = torch.tensor(MARKER_RING, dtype=rgb.dtype, device=rgb.device)
+    rim = max(1.0, 0.25 * radius)
     for x, y in points[:MAX_MARKERS]:
-        x0, x1 = max(0, int(x - radius - 1)), min(w, int(x + radius + 2))
-        y0, y1 = max(0, int(y - radius - 1)), min(h, int(y + radius + 2))
+        x0, x1 = max(0, int(x - radius - 2)), min(w, int(x + radius + 3))
+        y0, y1 = max(0, int(y - radius - 2)), min(h, int(y + radius + 3))
         if x1 <= x0 or y1 <= y0:
             continue
         ys = torch.arange(y0, y1, device=rgb.device, dtype=rgb.dtype) + 0.5
         xs = torch.arange(x0, x1, device=rgb.device, dtype=rgb.dtype) + 0.5
         d = torch.sqrt((ys[:, None] - y) ** 2 + (xs[None, :] - x) ** 2)
-        a = torch.clamp(radius + 0.5 - d, 0.0, 1.0)[..., None]
-        patch = rgb[y0:y1, x0:x1]
-        rgb[y0:y1, x0:x1] = patch * (1 - a) + colour * a
+        outer = torch.clamp(radius + 0.5 - d, 0.0, 1.0)[..., None]
+        inner = torch.clamp(radius - rim + 0.5 - d, 0.0, 1.0)[..., None]
+        fill = ring * (1 - inner) + colour * inner
+        rgb[y0:y1, x0:x1] = rgb[y0:y1, x0:x1] * (1 - outer) + fill * outer
 
 
 @torch.no_grad()
@@ -248,7 +252,7 @@ def process_frames(strokes: Strokes, schedule: np.ndarray, n_frames: int, size: 
     accumulated = torch.zeros(height, width, dtype=torch.float32, device=kernels.device)
     picture = composite(accumulated, background, absorption)  # colour of ``accumulated``, kept in step
     laid_before = np.zeros(strokes.n_strokes, np.int64)
-    marker_radius = max(2.0, 0.008 * max(height, width))
+    marker_radius = max(2.5, 0.011 * max(height, width))
     for f in range(n_frames):
         t = 1.0 if f == n_frames - 1 else f / (n_frames - 1)
         laid, frac = progress_at(schedule, lengths, t)
@@ -275,7 +279,7 @@ def process_frames(strokes: Strokes, schedule: np.ndarray, n_frames: int, size: 
                 at = offsets[active] + np.where(frac[active] > 0, laid[active], laid[active] - 1)
                 _draw_markers(shown, kernels.means_host[at], marker_radius)
         if as_uint8:
-            yield (torch.clamp(shown, 0, 1) * 255.0 + 0.5).to(torch.uint8).cpu().numpy()
+            yield shown.clamp_(0.0, 1.0).mul_(255.0).add_(0.5).to(torch.uint8).cpu().numpy()
         else:
             yield shown.cpu().numpy()
 
@@ -395,7 +399,7 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     ``.mp4`` is H.264 (libx264 from imageio-ffmpeg's ffmpeg, yuv420p, +faststart; odd sizes are
     padded by one pixel), which browsers play; ``.gif`` loops (its frame time is rounded to
     10 ms, at least 20 ms).  With ``frames_dir`` every frame is also written as
-    ``frame_00000.png`` … there.  Nothing appears at the outputs unless all frames were written
+    ``frame_00000.png`` … there (older ``frame_*.png`` beyond the new count are removed).  Nothing appears at the outputs unless all frames were written
     (temporary file/folder, then rename); a progress bar goes to stderr.
 
     Raises:
@@ -421,8 +425,13 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
                     from PIL import Image
 
                     Image.fromarray(frame).save(png_dir / f"frame_{i:05d}.png", format="PNG")
+                count = i + 1
             sink.finish()
         except BaseException:
             sink.abort()
             raise
+    if frames_dir is not None:  # frames left from an earlier, longer video would not belong to this one
+        for old in frames_dir.glob("frame_*.png"):
+            if old.stem[6:].isdigit() and int(old.stem[6:]) >= count:
+                old.unlink()
     return path

@@ -147,6 +147,9 @@ def test_write_video_decodable(tmp_path, suffix):
     assert psnr(video[-1][:47, :63, :3] / 255.0, last) > 28.0
     pngs = sorted((tmp_path / "png").glob("frame_*.png"))
     assert len(pngs) == 12
+    write_video(process_frames(s, schedule_from_order(s), 5), tmp_path / f"w{suffix}", fps=5,
+                frames_dir=tmp_path / "png", progress=False)            # a shorter video into the same folder
+    assert len(list((tmp_path / "png").glob("frame_*.png"))) == 5
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
@@ -278,13 +281,21 @@ def test_cli_render_video_of_a_simulation_folder(tmp_path, capsys):
     assert iio.immeta(tmp_path / "sim.mp4")["fps"] == 12
 
 
-def test_cli_physics_flag(tmp_path, capsys):
-    import importlib.util
+def test_cli_physics_flag_pours_strokes(tmp_path, capsys, monkeypatch):
+    """--physics hands the ordered strokes to physics.pour_process and encodes what it yields."""
+    from sandwarp.physics import pour_process
 
+    seen = {}
+
+    def fake_pour(strokes, frames, device, progress):
+        seen.update(n=strokes.n_strokes, frames=frames, device=device)
+        for i in range(frames):
+            yield np.full((strokes.height, strokes.width, 3), 1.0 - i / frames, np.float32)
+
+    monkeypatch.setattr(pour_process, "physical_process_frames", fake_pour)
     save_strokes(tmp_path / "strokes.npz", make_strokes())
-    if importlib.util.find_spec("sandwarp.physics.pour_process") is not None:
-        pytest.skip("the pour process exists; its own tests cover it")
     code, _, err = run_cli(["render-video", str(tmp_path / "strokes.npz"), "-o", str(tmp_path / "v.mp4"),
-                            "--physics", "--device", "cpu"], capsys)
-    assert code == 1 and err.strip().startswith("Error: ") and "physical_process_frames" in err
-    assert not (tmp_path / "v.mp4").exists()
+                            "--physics", "--device", "cpu", "--fps", "8", "--seconds", "1", "--size", "128"], capsys)
+    assert code == 0, err
+    assert seen == {"n": 40, "frames": 8, "device": "cpu"}
+    assert iio.imread(tmp_path / "v.mp4").shape == (8, 96, 128, 3)
