@@ -273,3 +273,20 @@ def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
         assert not (tmp_path / args[3].split("/")[-1]).exists()
     assert sorted(x.name for x in tmp_path.iterdir()) == sorted(["particles.npz", "edits.json", "sim", "bad.json",
                                                                   "nan.npz"])
+
+
+def test_physical_process_pours_strokes_in_order_and_ends_on_the_picture():
+    from test_lift import make_strokes, psnr
+
+    from sandwarp.physics.pour_process import physical_process_frames
+    from sandwarp.render import render_strokes
+
+    strokes = make_strokes(n=6)
+    frames = list(physical_process_frames(strokes, frames=6, budget=4000, pour_seconds=0.1, settle_seconds=0.1,
+                                          progress=False))
+    assert len(frames) == 6
+    np.testing.assert_allclose(frames[0], 1.0)  # the empty light table
+    darkness = [1.0 - f.mean() for f in frames]
+    assert all(b >= a - 1e-4 for a, b in zip(darkness, darkness[1:]))  # sand only accumulates
+    assert darkness[2] < 0.9 * darkness[-1]  # midway, part of the sand is still to come
+    assert psnr(frames[-1], render_strokes(strokes)) > 26.0

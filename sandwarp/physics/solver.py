@@ -144,9 +144,10 @@ class MPMSolver:
         if n < self._n_active or n > self.capacity:
             raise SandwarpError(f"solver: cannot set {n} active particles (now {self._n_active}, capacity {self.capacity})")
         if n != self._n_active:
+            woken = self.v[self._n_active:n].numpy()
             self._n_active = n
             self.n_active_dev.assign(np.array([n], dtype=np.int32))
-            self._raise_speed(float(np.linalg.norm(self.v.numpy()[:n], axis=1).max()) if n else 0.0)
+            self._raise_speed(float(np.linalg.norm(woken, axis=1).max()))
 
     def _raise_speed(self, speed: float) -> None:
         cur = float(self.max_speed.numpy()[0])
