@@ -290,3 +290,16 @@ def test_physical_process_pours_strokes_in_order_and_ends_on_the_picture():
     assert all(b >= a - 1e-4 for a, b in zip(darkness, darkness[1:]))  # sand only accumulates
     assert darkness[2] < 0.9 * darkness[-1]  # midway, part of the sand is still to come
     assert psnr(frames[-1], render_strokes(strokes)) > 26.0
+
+
+def test_non_finite_state_stops_with_a_clear_error(device):
+    from sandwarp.physics.solver import SimulationError
+
+    p = block(air_domain(), (0.05, 0.05, 0.0), (0.09, 0.09, 0.02), 0.005)
+    sol = MPMSolver(p, SimConfig(), device)
+    sol.advance(0.01)
+    v = sol.v.numpy()
+    v[5] = (np.nan, 0.0, 0.0)  # what a blow-up leaves behind
+    sol.v.assign(v)
+    with pytest.raises(SimulationError, match="unstable"):
+        sol.advance(0.02)

@@ -56,8 +56,8 @@ def _raised(particles: Particles, pour_height: float) -> Particles:
     return replace(particles, positions=positions, domain=dom)
 
 
-def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "cpu", budget: int = 100_000,
-                            seed: int = 0, pour_seconds: float = 1.0, settle_seconds: float = 0.2,
+def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "cpu", budget: int | None = None,
+                            seed: int = 0, pour_seconds: float | None = None, settle_seconds: float = 0.2,
                             pour_height: float = 0.005, config: SimConfig = SimConfig(), canvas_width: float = 0.3,
                             thickness: float = 1e-3, progress: bool = True) -> Iterator[np.ndarray]:
     """Yield ``frames`` (H, W, 3) float32 frames of the strokes' sand poured in drawing order.
@@ -66,14 +66,19 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
         strokes: fitted strokes with a drawing order.
         frames: number of frames (≥ 2), evenly spaced over pour_seconds + settle_seconds.
         device: ``"cpu"`` or ``"cuda:N"``.
-        budget, seed, canvas_width, thickness: passed to ``lift_strokes``.
+        budget, seed, canvas_width, thickness: passed to ``lift_strokes`` (budget default: 1M
+            particles on a GPU, 20k on the CPU).
         pour_seconds: simulated time over which all strokes are poured, s (each stroke takes
-            about pour_seconds / n_strokes, strokes overlapping slightly).
+            about pour_seconds / n_strokes, strokes overlapping slightly; default 1 s on a GPU,
+            0.5 s on the CPU).
         settle_seconds: simulated time after the last stroke, s.
         pour_height: height the sand falls from, above its place in the lifted layer, m.
         config: solver settings.
         progress: tqdm bar on stderr.
     """
+    gpu = device.startswith("cuda")
+    budget = budget if budget is not None else (1_000_000 if gpu else 20_000)
+    pour_seconds = pour_seconds if pour_seconds is not None else (1.0 if gpu else 0.5)
     if frames < 2:
         raise SandwarpError("physical process: need at least 2 frames")
     if not (pour_seconds > 0 and settle_seconds >= 0 and pour_height > 0):
