@@ -9,15 +9,25 @@ import click
 from sandwarp.errors import SandwarpError
 from sandwarp.images import load_image, resize_long_side
 from sandwarp.strokes import load_strokes
-from sandwarp.video import check_frames_dir, check_video_path, process_frames, schedule_from_order, write_video
+from sandwarp.video import check_frames_dir, check_video_path, render_process_video, write_video
 from sandwarp.warp_bridge import resolve_device
 
 
-def _pour_frames(strokes_path: Path, n_frames: int, size, device: str, marker: bool):
+def _strokes_file(source: Path) -> Path:
+    """SOURCE as a strokes file: the file itself, or a fit folder's strokes.npz."""
+    if source.is_dir():
+        if not (source / "strokes.npz").is_file():
+            raise SandwarpError(f"{source} holds neither strokes.npz (a fit) nor sim.json (a simulation)")
+        return source / "strokes.npz"
+    if not source.is_file():
+        raise SandwarpError(f"strokes file not found: {source}")
+    return source
+
+
+def _pour_frames(strokes, n_frames: int, size, device: str, marker: bool):
     """Frames of the strokes poured as simulated sand (``physics.pour_process``), resized to ``size``."""
     from sandwarp.physics.pour_process import physical_process_frames
 
-    strokes = load_strokes(strokes_path, require_order=True)
     if marker:
         click.echo("note: the physical process is drawn without a marker", err=True)
     frames = physical_process_frames(strokes, frames=n_frames, device=device, progress=False)
@@ -69,27 +79,20 @@ def render_video(source, out, fps, seconds, hold, size, frames_dir, marker, devi
             raise SandwarpError("--physics pours strokes; a simulation folder is rendered as it is")
         frames, n_frames, sim_fps = _sim_dir_frames(source, size)
         fps = fps or sim_fps
-        label = f"simulation {source}"
     else:
-        if source.is_dir():
-            if not (source / "strokes.npz").is_file():
-                raise SandwarpError(f"{source} holds neither strokes.npz (a fit) nor sim.json (a simulation)")
-            source = source / "strokes.npz"
-        elif not source.is_file():
-            raise SandwarpError(f"strokes file not found: {source}")
+        strokes = load_strokes(_strokes_file(source), require_order=True)
         fps = fps or 30.0
         n_frames = max(2, round(fps * seconds))
+        click.echo(f"device: {device}; {n_frames} frames at {fps:g} fps ({strokes.n_strokes} strokes"
+                   f"{', poured as simulated sand' if physics else ''})", err=True)
         if physics:
-            frames = _pour_frames(source, n_frames, size, device, marker)
-            label = "poured sand"
+            frames = _pour_frames(strokes, n_frames, size, device, marker)
         else:
-            strokes = load_strokes(source, require_order=True)
-            schedule = schedule_from_order(strokes, hold=min(hold / seconds, 0.5))
-            frames = process_frames(strokes, schedule, n_frames, size=size, device=device, marker=marker,
-                                    as_uint8=True)
-            label = f"{strokes.n_strokes} strokes"
-    click.echo(f"device: {device}; {n_frames} frames at {fps:g} fps ({label})", err=True)
-    write_video(frames, out, fps=fps, total=n_frames, frames_dir=frames_dir)
+            render_process_video(strokes, out, fps=fps, seconds=seconds, hold=hold, size=size, device=device,
+                                 marker=marker, frames_dir=frames_dir)
+            frames = None
+    if frames is not None:
+        write_video(frames, out, fps=fps, total=n_frames, frames_dir=frames_dir)
     click.echo(f"{'video':>15}: {out}")
     if frames_dir is not None:
         click.echo(f"{'frames':>15}: {frames_dir}")
