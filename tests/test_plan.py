@@ -96,6 +96,17 @@ def test_reviewer_moves_enclosed_region_after_its_container():
     assert any("enclosed" in n for n in fixed.notes)
 
 
+def test_reviewer_orders_nested_regions_outside_in():
+    h, w = 80, 80
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx - 40, yy - 40)
+    rings = [r >= 30, (r >= 18) & (r < 30), (r >= 8) & (r < 18), r < 8]       # outermost … innermost
+    plan = Plan(h, w, [Region(i, f"ring {i}", i, 3 - i, "fill", m) for i, m in enumerate(rings)])
+    fixed = review_plan(plan)
+    assert [reg.id for reg in fixed.ordered()] == [0, 1, 2, 3]
+    assert sum("enclosed" in n for n in fixed.notes) >= 2
+
+
 def test_reviewer_fixes_overlap_gap_and_tiny_region():
     plan = box_plan()
     bg, body, eye = plan.regions

@@ -5,8 +5,8 @@ Checks, in this order:
 - coverage: pixels of no region join the nearest region;
 - tiny regions: below ``min_area_fraction`` of the image they merge into the neighbour sharing
   most of their boundary;
-- containment: a region enclosed by another (its surrounding ring lies ≥ 95 % in it, and it
-  does not touch the image border) is drawn right after its container, never before;
+- containment: a region enclosed by another (the ring around it, its holes filled, lies ≥ 95 %
+  in the other, and it does not touch the image border) is drawn right after its container;
 - layer order: regions drawn before a region of a lower layer are noted.
 Orders are finally renumbered 0..R−1 in drawing sequence.
 """
@@ -32,8 +32,9 @@ def _ring(mask: np.ndarray, width: int = 2) -> np.ndarray:
 
 
 def container_of(region: Region, others: list[Region]) -> Region | None:
-    """The region that encloses ``region`` (≥ 95 % of its ring, no image border), or None."""
-    ring = _ring(region.mask)
+    """The region that encloses ``region`` (≥ 95 % of the ring around it, holes filled, and no
+    image border in that ring), or None."""
+    ring = _ring(ndimage.binary_fill_holes(region.mask))
     border = ring.copy()
     border[1:-1, 1:-1] = False
     if border.any() or not ring.any():
@@ -88,22 +89,17 @@ def _merge_tiny(regions: list[Region], min_area: float, notes: list[str]) -> lis
 
 def _containment(regions: list[Region], notes: list[str]) -> list[Region]:
     sequence = sorted(regions, key=lambda r: r.order)
+    boxes = {r.id: container_of(r, regions) for r in regions}
     for _ in range(len(sequence) ** 2):
-        moved = False
-        for r in sequence:
-            box = container_of(r, sequence)
-            if box is None:
-                continue
-            pos = {x.id: i for i, x in enumerate(sequence)}
-            if pos[r.id] < pos[box.id]:
-                sequence.pop(pos[r.id])
-                sequence.insert(pos[box.id], r)  # the container moved one up: insert right after it
-                notes.append(f"reviewer: region {r.id} ({r.label}) is enclosed by region {box.id} "
-                             f"({box.label}); now drawn after it")
-                moved = True
-                break
-        if not moved:
+        pos = {x.id: i for i, x in enumerate(sequence)}
+        late = next((r for r in sequence if boxes[r.id] is not None and pos[r.id] < pos[boxes[r.id].id]), None)
+        if late is None:
             break
+        box = boxes[late.id]
+        sequence.pop(pos[late.id])
+        sequence.insert(pos[box.id], late)  # the container moved one up: this is right after it
+        notes.append(f"reviewer: region {late.id} ({late.label}) is enclosed by region {box.id} "
+                     f"({box.label}); now drawn after it")
     return [replace(r, order=i) for i, r in enumerate(sequence)]
 
 
