@@ -130,7 +130,7 @@ def choose_dt(
     dt_min: float,
     dt_max: float,
 ):
-    """Launch with dim 1.  dt[0] = clamp(cfl·dx / (c + v_max), dt_min, dt_max), cut to reach t_stop.
+    """Launch with dim 1.  dt[0] = clamp(cfl·dx / (c + v_max), dt_min, dt_max), never past t_stop.
 
     ``max_speed[0]`` (m/s) is the largest particle speed of the previous step and is reset here
     for the coming ``g2p``; ``clock[0]`` (s) advances by dt; the contacts move by velocity·dt.
@@ -142,8 +142,10 @@ def choose_dt(
     remaining = t_stop[0] - clock[0]
     if remaining <= 0.0:
         step = 0.0
-    elif remaining < step * 1.5:
-        step = remaining  # land on t_stop without a sliver of a step
+    elif remaining <= step:
+        step = remaining
+    elif remaining < 2.0 * step:
+        step = 0.5 * remaining  # two half steps land on t_stop without a sliver of a step
     dt[0] = step
     max_speed[0] = 0.0
     if step > 0.0:

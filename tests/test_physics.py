@@ -303,3 +303,40 @@ def test_non_finite_state_stops_with_a_clear_error(device):
     sol.v.assign(v)
     with pytest.raises(SimulationError, match="unstable"):
         sol.advance(0.02)
+
+
+def test_column_splat_conserves_volume_and_renders_beer_lambert(device, rng):
+    wpp, (h, w) = 0.001, (20, 30)
+    x = np.column_stack([rng.uniform(0.008, 0.022, 500), rng.uniform(0.006, 0.014, 500), rng.uniform(0, 0.002, 500)])
+    vol = rng.uniform(1e-10, 2e-10, 500)
+    kappa = np.tile([1000.0, 2000.0, 3000.0], (500, 1))
+    thickness, depth = column_maps(x, vol, kappa, (h, w), wpp, device, sigma=0.8)
+    assert thickness.sum() * wpp * wpp == pytest.approx(vol.sum(), rel=1e-4)
+    np.testing.assert_allclose(depth, thickness[..., None] * [1000.0, 2000.0, 3000.0], rtol=1e-4, atol=1e-9)
+    from sandwarp.physics.render import beer_lambert, render_oblique
+
+    rgb = beer_lambert(depth, (1.0, 0.9, 0.8))
+    np.testing.assert_allclose(rgb, np.array([1.0, 0.9, 0.8]) * np.exp(-depth), rtol=1e-5)
+    oblique = render_oblique(thickness, rgb, wpp, device)
+    assert oblique.shape[1] == w and np.all(np.isfinite(oblique))
+    assert oblique.std() > 0.01  # the heap is visible, shaded
+
+
+def test_pour_emission_kernel_places_a_falling_stream(device):
+    dom = air_domain()
+    empty = block(dom, (0, 0, 0), (0, 0, 0), 0.01)
+    sol = MPMSolver(empty, SimConfig(), device, capacity=2000)
+    sol.emit_pour((0.05, 0.08, 0.1), (0.09, 0.08, 0.1), 0.05, 0.005, 0.3, 2000, 1e-9, (1, 2, 3), seed=4)
+    x, v = sol.positions(), sol.velocities()
+    assert sol.n_active == 2000
+    assert np.all(np.abs(x[:, 1] - 0.08) <= 0.005 + 1e-6)
+    assert 0.05 - 0.005 - 1e-6 <= x[:, 0].min() and x[:, 0].max() <= 0.09 + 0.005 + 1e-6
+    fall = 0.3 * 0.05 + 0.5 * 9.81 * 0.05**2  # the oldest sand has fallen this far
+    assert x[:, 2].max() <= 0.1 + 1e-6 and x[:, 2].min() >= 0.1 - fall - 1e-6
+    # each grain's speed matches its drop: d = v0·a + g·a²/2 and v = −(v0 + g·a) for its age a
+    drop = 0.1 - x[:, 2].astype(np.float64)
+    age = (-0.3 + np.sqrt(0.3**2 + 2 * 9.81 * drop)) / 9.81
+    np.testing.assert_allclose(v[:, 2], -(0.3 + 9.81 * age), atol=1e-3)
+    assert age.max() > 0.04 and age.min() < 0.01  # released over the whole window
+    np.testing.assert_allclose(sol.volumes(), 1e-9)
+    np.testing.assert_array_equal(sol.color[:2000], np.tile([1, 2, 3], (2000, 1)))

@@ -64,6 +64,14 @@ class _Edits:
     def breakpoints(self) -> list[float]:
         return sorted({t for a in self.actions for t in (a.start, a.start + a.duration)})
 
+    def control_times(self) -> list[float]:
+        """Host update times inside every moving smear or pour, every CONTROL_DT."""
+        out = []
+        for a in self.actions:
+            if isinstance(a, (Smear, Pour)):
+                out.extend(np.arange(a.start, a.start + a.duration, CONTROL_DT).tolist())
+        return out
+
     def pour_particles(self) -> int:
         """Particles all pours will emit (room the solver must reserve)."""
         total = 0
@@ -157,8 +165,8 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
     dom = particles.domain
     sigma = footprint_sigma(particles.positions, dom.image_size, dom.world_per_pixel) if particles.count else 1.0
     frame_times = [k / fps for k in range(int(math.floor(seconds * fps + 1e-9)) + 1)]
-    stops = sorted({round(t, 9) for t in frame_times + schedule.breakpoints() + [seconds] if t <= seconds}
-                   | {round(t, 9) for t in np.arange(0.0, seconds, CONTROL_DT)})
+    stops = sorted({round(t, 9) for t in frame_times + schedule.breakpoints() + schedule.control_times() + [seconds]
+                    if t <= seconds})
     wall0 = time.time()
     bar = tqdm(total=round(seconds, 6), unit="s", desc="simulate", file=sys.stderr, disable=not progress,
                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
