@@ -20,8 +20,10 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -391,6 +393,24 @@ class _GifSink:
         self.frames = []
 
 
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """While writing, turn SIGTERM (e.g. ``timeout``, ``kill``) into SystemExit(143) so the
+    temporary outputs are removed as on Ctrl-C (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float = 30.0,
                 total: int | None = None, frames_dir: str | os.PathLike | None = None,
                 crf: int = 18, progress: bool = True) -> Path:
@@ -400,7 +420,8 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     padded by one pixel), which browsers play; ``.gif`` loops (its frame time is rounded to
     10 ms, at least 20 ms).  With ``frames_dir`` every frame is also written as
     ``frame_00000.png`` … there (older ``frame_*.png`` beyond the new count are removed).  Nothing appears at the outputs unless all frames were written
-    (temporary file/folder, then rename); a progress bar goes to stderr.
+    (temporary file/folder, then rename; Ctrl-C and SIGTERM remove them); a progress bar goes to
+    stderr.
 
     Raises:
         SandwarpError: bad or unwritable output path (checked before the first frame is drawn),
@@ -412,6 +433,7 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     if frames_dir is not None:
         frames_dir = check_frames_dir(frames_dir)
     with contextlib.ExitStack() as stack:
+        stack.enter_context(_sigterm_as_exit())
         tmp = stack.enter_context(atomic_path(path))
         png_dir = stack.enter_context(atomic_dir(frames_dir)) if frames_dir is not None else None
         sink = _Mp4Sink(tmp, fps, crf) if path.suffix.lower() == ".mp4" else _GifSink(tmp, fps)

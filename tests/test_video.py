@@ -299,3 +299,27 @@ def test_cli_physics_flag_pours_strokes(tmp_path, capsys, monkeypatch):
     assert code == 0, err
     assert seen == {"n": 40, "frames": 8, "device": "cpu"}
     assert iio.imread(tmp_path / "v.mp4").shape == (8, 96, 128, 3)
+
+
+def test_sigterm_while_writing_leaves_nothing(tmp_path):
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        import numpy as np
+        sys.path.insert(0, {str(__file__.rsplit('/', 1)[0])!r})
+        from test_video import make_strokes
+        from sandwarp.video import process_frames, schedule_from_order, write_video
+        s = make_strokes()
+        def frames():
+            for i, f in enumerate(process_frames(s, schedule_from_order(s), 10)):
+                if i == 4:
+                    os.kill(os.getpid(), signal.SIGTERM)
+                yield f
+        write_video(frames(), {str(tmp_path / 'v.mp4')!r}, frames_dir={str(tmp_path / 'png')!r}, progress=False)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 143, proc.stderr
+    assert list(tmp_path.iterdir()) == []
