@@ -18,16 +18,17 @@ from sandwarp.warp_bridge import init_warp
 
 
 def footprint_sigma(positions: np.ndarray, image_size: tuple[int, int], world_per_pixel: float) -> float:
-    """Splat footprint σ (px) for a particle set: 1.3 / √n with n the mean number of particles per
-    pixel that holds sand, clamped to [0.35, 4] px — wide enough to hide the sampling, narrow enough
-    to keep edges (chosen on lifted test scenes).  Fix it once per video, or frames flicker."""
+    """Splat footprint σ (px) for a particle set: 1.25 · n^(−1/4) with n the mean number of particles
+    per pixel that holds sand, clamped to [0.45, 4] px — wide enough to hide the sampling, narrow
+    enough to keep detail (fitted to the best σ of lifted fits of a photograph at 2–18 particles per
+    pixel).  Fix it once per video, or frames flicker."""
     h, w = image_size
     if positions.shape[0] == 0:
         return 1.0
     j = np.clip((positions[:, 0] / world_per_pixel).astype(np.int64), 0, w - 1)
     i = np.clip((positions[:, 1] / world_per_pixel).astype(np.int64), 0, h - 1)
     covered = np.count_nonzero(np.bincount(i * w + j, minlength=h * w))
-    return float(np.clip(1.3 / np.sqrt(positions.shape[0] / covered), 0.35, 4.0))
+    return float(np.clip(1.25 * (positions.shape[0] / covered) ** -0.25, 0.45, 4.0))
 
 
 def column_maps(positions: np.ndarray, volumes: np.ndarray, extinction: np.ndarray, image_size: tuple[int, int],
