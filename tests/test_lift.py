@@ -45,7 +45,7 @@ def test_sampling_density_formula():
 
 def test_lifted_render_looks_like_the_2d_render():
     strokes = make_strokes()
-    particles = lift_strokes(strokes, budget=20_000, seed=1)
+    particles = lift_strokes(strokes, budget=40_000, seed=1)
     reference = render_strokes(strokes)
     lifted = render_top(particles)
     assert psnr(lifted, reference) > 30.0
