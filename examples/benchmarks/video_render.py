@@ -8,7 +8,9 @@ of σ 1.5–15 px on a 16:9 canvas, drawn in ``drawing_order``) unless ``--strok
 fitted strokes.npz.  Each row renders a whole video of ``--frames`` frames with
 ``process_frames`` (incremental: each frame splats only the kernels laid since the previous
 one) at the given long side (1920 → 1080p), as float32 frames on the host and as uint8 frames
-(the path ``render-video`` uses).  Default sizes: 1920 and 512 on CUDA, 512 on the CPU.
+(the path ``render-video`` uses).  For comparison, "redraw each frame" renders a dozen frames
+from scratch (every stroke laid so far, in one splat), which is what the incremental renderer
+avoids.  Default sizes: 1920 and 512 on CUDA, 512 on the CPU.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import time
 import numpy as np
 
 from sandwarp.order import order_strokes
+from sandwarp.render import render_strokes
 from sandwarp.strokes import Strokes, load_strokes
 from sandwarp.video import output_size, process_frames, schedule_from_order
 from sandwarp.warp_bridge import resolve_device
@@ -52,6 +55,17 @@ def frames_per_second(strokes: Strokes, schedule, n_frames: int, size: int, devi
     return count / (time.perf_counter() - t)
 
 
+def naive_frames_per_second(strokes: Strokes, n_frames: int, size: int, device: str, samples: int = 12) -> float:
+    """For comparison: every frame re-rendered from scratch (all strokes laid so far), at stroke granularity."""
+    h, w = output_size(strokes, size)
+    seq = np.argsort(strokes.order)
+    picks = np.linspace(0, strokes.n_strokes, samples).astype(int)
+    t = time.perf_counter()
+    for m in picks:
+        render_strokes(strokes, device, subset=seq[:m], height=h, width=w)
+    return samples / (time.perf_counter() - t)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="auto")
@@ -76,13 +90,14 @@ def main(argv=None) -> None:
         for key, as_uint8 in (("fps_float32", False), ("fps_uint8", True)):
             row[key] = max(frames_per_second(strokes, schedule, args.frames, size, device, as_uint8)
                            for _ in range(args.repeats))
+        row["fps_redraw_each_frame"] = naive_frames_per_second(strokes, args.frames, size, device)
         rows.append(row)
 
     print(f"{'device':<8} {'strokes':>7} {'kernels':>7} {'frame':>11} {'frames':>6} "
-          f"{'frames/s f32':>12} {'frames/s u8':>11}")
+          f"{'frames/s f32':>12} {'frames/s u8':>11} {'redraw each frame':>17}")
     for r in rows:
         print(f"{r['device']:<8} {r['strokes']:>7} {r['kernels']:>7} {r['width']:>5}x{r['height']:<5} "
-              f"{r['frames']:>6} {r['fps_float32']:>12.1f} {r['fps_uint8']:>11.1f}")
+              f"{r['frames']:>6} {r['fps_float32']:>12.1f} {r['fps_uint8']:>11.1f} {r['fps_redraw_each_frame']:>17.1f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"benchmark": "video_render", "rows": rows}, f, indent=2)
