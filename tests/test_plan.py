@@ -72,6 +72,20 @@ def test_plan_partitions_the_photo_back_to_front(plans, name):
     assert plan.notes and any(n.startswith("reviewer") for n in plan.notes)
 
 
+def test_synthetic_subject_found_and_featureless_image_has_none():
+    yy, xx = np.mgrid[0:100, 0:120]
+    disk = (xx - 60) ** 2 + (yy - 50) ** 2 < 30 ** 2
+    image = np.ones((100, 120, 3), np.float32)
+    image[disk] = [0.8, 0.2, 0.1]
+    plan = make_plan(image)
+    subject = np.any([r.mask for r in plan.regions if r.layer >= 1], axis=0)
+    assert (subject & disk).sum() / (subject | disk).sum() > 0.9
+    assert len([r for r in plan.regions if r.layer == 1]) >= 2          # 24 % of the image: split
+    flat = make_plan(np.full((64, 64, 3), 0.5, np.float32))
+    assert [(r.label, r.layer) for r in flat.regions] == [("background", 0)]
+    assert "no distinct subject" in flat.notes[0]
+
+
 def test_large_subject_is_split_into_parts(plans):
     _, plan = plans["coffee"]
     parts = [r for r in plan.regions if r.layer == 1]

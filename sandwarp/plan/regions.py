@@ -6,7 +6,8 @@ Offline stand-in for the paper's Director/Planner/Segmenter agents:
    border is mostly background), spectral-residual saliency (``cv2.saliency``), sharpness
    (in-focus subjects) and a centre prior;
 2. GrabCut seeded with that score gives the foreground; it is cleaned (holes filled, specks
-   removed) and split into subjects (connected components);
+   removed) and split into subjects (connected components); a foreground that differs from
+   the rest neither in colour nor in texture is dropped (a featureless image has no subject);
 3. background and large subjects are cut into a few regions by merging superpixels
    (colour + position, Ward-like agglomeration over a region graph);
 4. detail regions are the edge-dense parts of the subjects (eyes, lettering, ...).
@@ -34,6 +35,8 @@ SPLIT_FRACTION = 0.12         # subjects above this share of the image are split
 PART_FRACTION = 0.10          # roughly one part per this share of the image
 MIN_DETAIL_FRACTION = 0.004   # detail components below this share are ignored
 MERGE_DELTA_E = 12.0          # superpixel groups closer than this (CIE Lab ΔE) always merge
+MIN_SUBJECT_DELTA_E = 5.0     # a foreground this close in mean colour to the background …
+MIN_SUBJECT_TEXTURE = 1.3     # … and not this much busier is no subject
 
 
 def _normalise(a: np.ndarray) -> np.ndarray:
@@ -220,6 +223,20 @@ def detail_mask(rgb: np.ndarray, foreground: np.ndarray, max_details: int) -> np
     return out
 
 
+def distinct_from_background(rgb: np.ndarray, fg: np.ndarray) -> bool:
+    """Whether the foreground differs from the rest in colour (mean Lab ΔE ≥ MIN_SUBJECT_DELTA_E)
+    or in texture (mean gradient ≥ MIN_SUBJECT_TEXTURE × the background's); otherwise the
+    "subject" is only the centre prior of a featureless image."""
+    if fg.all():
+        return True
+    lab = rgb2lab(rgb)
+    delta = float(np.linalg.norm(lab[fg].mean(axis=0) - lab[~fg].mean(axis=0)))
+    grey = cv2.cvtColor(np.clip(rgb, 0, 1).astype(np.float32), cv2.COLOR_RGB2GRAY)
+    grad = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
+    texture = float(grad[fg].mean()) / max(float(grad[~fg].mean()), 1e-6)
+    return delta >= MIN_SUBJECT_DELTA_E or texture >= MIN_SUBJECT_TEXTURE
+
+
 def _position_word(cy: float, cx: float) -> str:
     vertical = "top" if cy < 1 / 3 else "bottom" if cy > 2 / 3 else "middle"
     horizontal = "left" if cx < 1 / 3 else "right" if cx > 2 / 3 else ""
@@ -242,6 +259,9 @@ def decompose(image: np.ndarray, max_background: int = 3, max_subjects: int = 3,
     sizes = np.bincount(comps.ravel())[1:] if n_comp else np.zeros(0)
     subjects = [int(c) + 1 for c in np.argsort(-sizes)[:max_subjects]]
     fg = np.isin(comps, subjects)
+    if fg.any() and not distinct_from_background(rgb, fg):
+        fg[:] = False
+        subjects = []
 
     labels = np.full((h, w), -1, np.int32)
     specs = []  # (layer, group, cy, cx, label, method) per region index
@@ -294,8 +314,14 @@ def decompose(image: np.ndarray, max_background: int = 3, max_subjects: int = 3,
             many = sum(s[0] == layer for s in specs) > 1
             label = label.replace("background", f"background {seen[layer]}" if many else "background")
             label = label.replace("detail", f"detail {seen[layer]}")
-        regions.append(Region(id=i, label=label, layer=layer, order=order, method=method, mask=mask))
-    notes = [f"planner: foreground {fg.mean():.0%} of the image in {len(subjects)} subject(s); "
+        twins = sum(r.label == label or r.label.startswith(label + " #") for r in regions)
+        regions.append(Region(id=i, label=f"{label} #{twins + 1}" if twins else label, layer=layer,
+                              order=order, method=method, mask=mask))
+    if not subjects:
+        notes_subject = "no distinct subject found"
+    else:
+        notes_subject = f"foreground {fg.mean():.0%} of the image in {len(subjects)} subject(s)"
+    notes = [f"planner: {notes_subject}; "
              f"{n_bg} background, {sum(s[0] == 1 for s in specs)} subject, "
              f"{sum(s[0] == 2 for s in specs)} detail region(s)"]
     return Plan(height=height, width=width, regions=regions, notes=notes,
