@@ -221,6 +221,13 @@ def test_domain_too_large_for_device_memory():
         MPMSolver(p, greedy, "cpu")
 
 
+def test_too_many_simultaneous_smears_are_refused():
+    p = layer_scene()
+    edits = parse_edits({"format": "sandwarp.edits/1", "actions": [SMEAR] * 5}, p.domain.image_size)
+    with pytest.raises(SandwarpError, match="at the same time"):
+        simulate(p, edits, seconds=0.01, progress=False)
+
+
 @pytest.mark.parametrize("action, message", [
     ({"type": "wipe", "start": 0, "duration": 1}, "unknown type"),
     ({**SMEAR, "path": [[4, 12], [40, 12]]}, "leaves"),
@@ -251,6 +258,9 @@ def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
     assert len(frames) == 3 and fps == 50.0
     assert (out / "final.png").is_file() and (out / "oblique.png").is_file()
     assert load_particles(out / "final.npz").count == record["particles"]["final"]
+    # a shorter rerun into the same folder leaves no stale frames behind
+    main(["simulate", str(particles), "-o", str(out), "--seconds", "0.02", "--fps", "50", "--device", "cpu"])
+    assert len(sim_frames(out)[0]) == 2
 
     bad_edits = tmp_path / "bad.json"
     bad_edits.write_text(json.dumps({"format": "sandwarp.edits/1", "actions": [{"type": "wipe", "start": 0,

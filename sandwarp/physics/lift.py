@@ -31,12 +31,13 @@ from dataclasses import replace
 import numpy as np
 
 from sandwarp.errors import SandwarpError
+from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.render import render_density, render_strokes
 from sandwarp.strokes import Strokes
 
-CUTOFF_Q = 9.0  # = kernels.splat.CUTOFF_Q: the kernels' support, in squared Mahalanobis radius
+CUTOFF_Q = float(SPLAT_CUTOFF_Q)  # the kernels' support, in squared Mahalanobis radius
 _FLOOR = math.exp(-0.5 * CUTOFF_Q)
 _G2 = 1.32471795724474602596  # plastic number g (g³ = g + 1): the R2 sequence steps by (1/g, 1/g²)
 SATURATION = 1.0 / 512.0  # where the 2D render is black, aim for half an 8-bit level

@@ -13,10 +13,11 @@ import numpy as np
 
 from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
+from sandwarp.kernels.mpm import BOUNDARY
 from sandwarp.physics.material import SandMaterial
 
 PARTICLES_FORMAT = "sandwarp.particles/1"
-BOUNDARY_CELLS = 3  # = kernels.mpm.BOUNDARY: padding cells where the boundary conditions act
+BOUNDARY_CELLS = int(BOUNDARY)  # padding cells where the boundary conditions act
 MAX_NODES = 2**31 - 1  # grid nodes addressable with 32-bit indices
 
 

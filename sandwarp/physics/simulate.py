@@ -28,7 +28,7 @@ from sandwarp.physics.config import SimConfig
 from sandwarp.physics.edits import Action, Freeze, Pour, Smear, path_length, path_position
 from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import beer_lambert, column_maps, footprint_sigma, render_views
-from sandwarp.physics.solver import Contact, MPMSolver
+from sandwarp.physics.solver import MAX_CONTACTS, Contact, MPMSolver
 
 SIM_FORMAT = "sandwarp.sim/1"
 CONTROL_DT = 0.005  # s: how often moving smears/pours are updated from the host
@@ -60,6 +60,15 @@ class _Edits:
             if isinstance(a, Pour) and a.height * self.wpp > top:
                 raise SandwarpError(f"edits: pour height {a.height:g} px ({a.height * self.wpp:.3g} m) is above "
                                     f"the domain's top ({top:.3g} m)")
+
+    def check_overlaps(self, max_contacts: int) -> None:
+        """Refuse more smears and pours acting at once than the solver has contact slots for."""
+        moving = [a for a in self.actions if isinstance(a, (Smear, Pour))]
+        for a in moving:
+            at_once = sum(1 for b in moving if b.start <= a.start < b.start + b.duration)
+            if at_once > max_contacts:
+                raise SandwarpError(f"edits: {at_once} smears/pours act at t = {a.start:g} s; at most "
+                                    f"{max_contacts} may act at the same time")
 
     def breakpoints(self) -> list[float]:
         return sorted({t for a in self.actions for t in (a.start, a.start + a.duration)})
@@ -161,6 +170,7 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
         raise SandwarpError(f"simulate: fps must be positive, got {fps}")
     unit = _unit_volume(particles)
     schedule = _Edits(edits, particles, unit)
+    schedule.check_overlaps(MAX_CONTACTS)
     solver = MPMSolver(particles, config, device, capacity=particles.count + schedule.pour_particles())
     dom = particles.domain
     sigma = footprint_sigma(particles.positions, dom.image_size, dom.world_per_pixel) if particles.count else 1.0
@@ -215,7 +225,15 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
             save_png(tmp / "final.png", top)
             save_png(tmp / "oblique.png", oblique)
             (tmp / "sim.json").write_text(json.dumps(record, indent=2))
+    if out_dir is not None:
+        _drop_stale_frames(Path(out_dir), n_frames)
     return SimResult(final, record)
+
+
+def _drop_stale_frames(sim_dir: Path, n_frames: int) -> None:
+    """Remove frames an earlier, longer run left in SIM_DIR/frames (this run wrote 0 … n_frames − 1)."""
+    for path in sorted((sim_dir / "frames").glob("*.png"))[n_frames:]:
+        path.unlink()
 
 
 def sim_frames(sim_dir: str | os.PathLike) -> tuple[list[Path], float]:

@@ -74,7 +74,7 @@ class MPMSolver:
         self.domain: Domain = particles.domain
         self.material: SandMaterial = particles.material
         self.config = config
-        self.device = "cpu" if device == "cpu" else device
+        self.device = device
         self.capacity = max(int(capacity if capacity is not None else particles.count), particles.count, 1)
         self._check_memory()
         self._n_active = particles.count if active is None else int(active)
