@@ -159,6 +159,9 @@ def test_plan_file_round_trip(tmp_path, plans):
     assert back.notes == plan.notes
     same_dir = load_plan(tmp_path / "plan")                  # the folder works too
     assert len(same_dir.regions) == len(plan.regions)
+    save_plan(tmp_path / "plan", box_plan(image.shape[0], image.shape[1]))   # another plan, same folder
+    assert len(list((tmp_path / "plan" / "masks").glob("*.png"))) == 3
+    assert len(load_plan(tmp_path / "plan").regions) == 3
 
 
 def test_plan_masks_resampled_to_fit_size(tmp_path):

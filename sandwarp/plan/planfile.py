@@ -142,6 +142,8 @@ def plan_json(plan: Plan, mask_paths: dict[int, str]) -> dict:
 def save_plan(directory: str | os.PathLike, plan: Plan, image: np.ndarray | None = None) -> Path:
     """Write ``plan.json``, ``masks/*.png`` and ``preview.png`` into ``directory`` atomically.
 
+    Mask PNGs of an earlier plan in ``masks/`` that this plan does not use are removed.
+
     ``image`` (H, W, 3) float [0, 1], when given, is shown under the coloured regions in the
     preview.  Returns the path of ``plan.json``.
     """
@@ -156,8 +158,13 @@ def save_plan(directory: str | os.PathLike, plan: Plan, image: np.ndarray | None
             rel = f"masks/{r.order:02d}-{r.id}-{_slug(r.label)}.png"
             Image.fromarray(r.mask.astype(np.uint8) * 255).save(tmp / rel, format="PNG")
             mask_paths[r.id] = rel
-        (tmp / PLAN_FILE).write_text(json.dumps(plan_json(plan, mask_paths), indent=2) + "\n")
+        text = json.dumps(plan_json(plan, mask_paths), indent=2)
+        text = re.sub(r"\[\s+(-?\d+),\s+(-?\d+),\s+(-?\d+),\s+(-?\d+)\s+\]", r"[\1, \2, \3, \4]", text)  # bboxes
+        (tmp / PLAN_FILE).write_text(text + "\n")
         Image.fromarray(preview_image(plan, image)).save(tmp / "preview.png", format="PNG")
+    for stale in (directory / "masks").glob("*.png"):  # masks of an earlier plan in the same folder
+        if f"masks/{stale.name}" not in mask_paths.values():
+            stale.unlink()
     return directory / PLAN_FILE
 
 
