@@ -8,23 +8,29 @@ import click
 
 from sandwarp.cli.options import device_and_preset, echo_outputs, fit_config_from_options, fit_options, writable_dir
 from sandwarp.fit.api import fit_image
+from sandwarp.plan import load_plan
 
 
 @click.command()
 @click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
               help="Output folder: strokes.npz, target.png, reconstruction.png, fit.json (and checkpoint.pt).")
+@click.option("--plan", "plan_path", type=click.Path(path_type=Path), default=None,
+              help="plan.json (or its folder) to fit by; default: plan the image here (written to OUT_DIR/plan).")
 @fit_options
 @click.option("--resume", is_flag=True, help="Continue from OUT_DIR/checkpoint.pt (left by Ctrl-C, a crash or a finished fit).")
-def fit(image, out_dir, preset, iterations, strokes, points, size, device, seed, no_curve_guidance,
-        additive, no_stroke_merge, no_stroke_split, resume):
+def fit(image, out_dir, plan_path, preset, iterations, strokes, points, size, device, seed, no_curve_guidance,
+        additive, no_stroke_merge, no_stroke_split, no_plan, resume):
     """Fit curve-guided Gaussian sand strokes to IMAGE."""
     writable_dir(out_dir)
+    if plan_path is not None and no_plan:
+        raise click.UsageError("--plan and --no-plan exclude each other")
+    plan = load_plan(plan_path) if plan_path is not None else (None if no_plan else "auto")
     device, preset = device_and_preset(device, preset)
     config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
                                      additive, no_stroke_merge, no_stroke_split)
     try:
-        result = fit_image(image, out_dir, config, device, resume=resume)
+        result = fit_image(image, out_dir, config, device, plan=plan, resume=resume)
     except KeyboardInterrupt:
         click.echo(f"Interrupted: checkpoint in {out_dir / 'checkpoint.pt'}; continue with --resume.", err=True)
         raise
@@ -32,4 +38,5 @@ def fit(image, out_dir, preset, iterations, strokes, points, size, device, seed,
     click.echo(f"fit: {m['strokes']} strokes, {m['kernels']} kernels, PSNR {m['metrics']['psnr']:.2f} dB, "
                f"SSIM {m['metrics']['ssim']:.3f}, {m['timings']['fit_s']:.1f} s")
     echo_outputs(strokes=out_dir / "strokes.npz", target=out_dir / "target.png",
-                 reconstruction=out_dir / "reconstruction.png", report=out_dir / "fit.json")
+                 reconstruction=out_dir / "reconstruction.png", report=out_dir / "fit.json",
+                 **({"plan": out_dir / "plan" / "plan.json"} if plan == "auto" else {}))

@@ -28,6 +28,8 @@ FIT_OPTIONS = [
                  help="Ablation SR: additive light on a dark canvas instead of subtractive absorption."),
     click.option("--no-stroke-merge", is_flag=True, help="Ablation SM: no stroke merging."),
     click.option("--no-stroke-split", is_flag=True, help="Ablation SS: no stroke splitting."),
+    click.option("--no-plan", is_flag=True,
+                 help="Ablation SP: no semantic plan (uniform seeds, no region terms, order by size and place)."),
 ]
 
 

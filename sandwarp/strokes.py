@@ -148,17 +148,25 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
     return strokes
 
 
-def coherent_fraction(strokes: Strokes, factor: float = 2.0) -> float:
-    """Fraction of strokes whose every pair of neighbouring points is closer than ``factor`` × σ_long.
+def coherent_fraction(strokes: Strokes, factor: float = 2.0, groups: np.ndarray | None = None) -> float:
+    """Fraction of curves whose every pair of neighbouring points is closer than ``factor`` × σ_long.
 
-    One-point strokes count as coherent. This is the "strokes stay strokes" figure of fit.json.
+    A curve is a stroke, or with ``groups`` ((N,) ids) the points of all strokes sharing an id,
+    in stroke order (e.g. the one-point strokes grown from one initial curve in the CG ablation),
+    with σ_long the larger of the two neighbours' long-axis σ. One-point curves count as coherent.
+    This is the "strokes stay strokes" figure of fit.json.
     """
     if strokes.n_strokes == 0:
         return 1.0
-    gaps = np.linalg.norm(np.diff(strokes.means, axis=0), axis=1)
+    groups = np.arange(strokes.n_strokes) if groups is None else np.asarray(groups)
     point_stroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
-    same = point_stroke[:-1] == point_stroke[1:]
-    limit = factor * strokes.scales.max(axis=1)[point_stroke[:-1]]
-    broken = np.zeros(strokes.n_strokes, dtype=bool)
-    np.logical_or.at(broken, point_stroke[:-1][same], gaps[same] >= limit[same])
+    point_group = groups[point_stroke]
+    seq = np.argsort(point_group, kind="stable")
+    g, pts, sigma = point_group[seq], strokes.means[seq], strokes.scales.max(axis=1)[point_stroke[seq]]
+    same = g[:-1] == g[1:]
+    gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    limit = factor * np.maximum(sigma[:-1], sigma[1:])
+    ids, g_index = np.unique(g, return_inverse=True)
+    broken = np.zeros(len(ids), dtype=bool)
+    np.logical_or.at(broken, g_index[:-1][same], gaps[same] >= limit[same])
     return float(1.0 - broken.mean())

@@ -106,3 +106,21 @@ def test_bad_strokes_files_are_refused(tmp_path):
         load_strokes(tmp_path / "noorder.npz", require_order=True)
     with pytest.raises(SandwarpError, match="cannot read"):
         load_strokes(tmp_path / "junk.npz")
+
+
+def test_coherence_of_strokes_and_of_grouped_one_point_strokes():
+    from sandwarp.strokes import coherent_fraction
+
+    s = tiny_strokes()  # stroke 0: points 2.8 px apart with σ 1 → broken; stroke 1: one point
+    assert coherent_fraction(s) == 0.5
+    s.scales[:] = 2.0
+    assert coherent_fraction(s) == 1.0
+    # the same three points as one-point strokes grouped into one curve
+    single = Strokes(height=20, width=30, background=s.background, absorption=s.absorption,
+                     offsets=np.arange(4, dtype=np.int32), means=s.means, angles=s.angles,
+                     scales=np.full((3, 2), 2.0, np.float32), opacity=np.full(3, 0.5, np.float32),
+                     region=np.full(3, -1, np.int32), layer=np.zeros(3, np.int32), order=np.arange(3, dtype=np.int32))
+    assert coherent_fraction(single, groups=np.array([0, 0, 0])) == 1.0
+    single.scales[:] = 1.0
+    assert coherent_fraction(single, groups=np.array([0, 0, 0])) == 0.0
+    assert coherent_fraction(single) == 1.0

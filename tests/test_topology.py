@@ -14,7 +14,7 @@ def strokes_from(curves, scale=2.0, opacity=0.5):
     offsets = np.concatenate([[0], np.cumsum([len(c) for c in curves])])
     n = len(curves)
     return HostStrokes(means, np.zeros(len(means)), np.full((n, 2), scale), np.full(n, opacity),
-                       offsets, np.zeros(n, dtype=bool), np.full(n, -1, dtype=np.int32))
+                       offsets, np.zeros(n, dtype=bool), np.full(n, -1, dtype=np.int32), np.arange(n, dtype=np.int32))
 
 
 def line(x0, y0, dx, dy, k):

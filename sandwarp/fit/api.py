@@ -20,6 +20,8 @@ from sandwarp.fit.config import FitConfig
 from sandwarp.fit.engine import Fitter
 from sandwarp.fit.init import SeedRegion
 from sandwarp.images import load_image, save_png
+from sandwarp.order import classify_and_order
+from sandwarp.plan import Plan, make_plan, save_plan, stroke_budget
 from sandwarp.stylize import ABSORPTION, LIGHT_TABLE, StyleConfig, stylize
 from sandwarp.strokes import Strokes, coherent_fraction, save_strokes
 
@@ -32,6 +34,7 @@ class FitResult:
     target: np.ndarray  # (H, W, 3)
     reconstruction: np.ndarray  # (H, W, 3)
     summary: dict
+    curve: np.ndarray  # (N,) initial curve of every stroke (groups the one-point strokes of CG)
 
 
 def prepare_target(image_path: str | Path, size: int, style: StyleConfig = StyleConfig()):
@@ -67,20 +70,24 @@ def run_fitter(fitter: Fitter, progress: bool = True, on_checkpoint: Callable[[F
 
 
 def fitter_strokes(fitter: Fitter, meta: dict) -> Strokes:
-    """The fitter's current strokes as a ``Strokes`` (order = index order, regions from the seeds)."""
+    """The fitter's current strokes as a ``Strokes`` (index order, seed regions, layer 0)."""
     h = fitter.params.host()
     n = len(h["opacity"])
-    background = fitter.params.background
     return Strokes(height=fitter.height, width=fitter.width, background=LIGHT_TABLE.copy(),
                    absorption=ABSORPTION.copy(), offsets=h["offsets"].astype(np.int32),
                    means=h["means"], angles=h["angles"], scales=h["scales"], opacity=h["opacity"],
-                   region=fitter.params.region.copy(), layer=np.where(background, 0, 1).astype(np.int32),
+                   region=fitter.params.region.copy(), layer=np.zeros(n, dtype=np.int32),
                    order=np.arange(n, dtype=np.int32), meta=meta)
 
 
+def seed_regions(plan: Plan, photo: np.ndarray, n_strokes: int) -> list[SeedRegion]:
+    """The plan's regions as seed regions: strokes in proportion to area × detail; layer 0 = background."""
+    budget = stroke_budget(plan, n_strokes, photo)
+    return [SeedRegion(r.mask, budget[r.id], background=r.layer == 0, region=r.id) for r in plan.ordered()]
+
+
 def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, device: str,
-              regions: list[SeedRegion] | None = None, resume: bool = False, progress: bool = True,
-              finalize: Callable[[Strokes], Strokes] | None = None) -> FitResult:
+              plan: Plan | str | None = "auto", resume: bool = False, progress: bool = True) -> FitResult:
     """Fit strokes to ``image_path`` and write strokes.npz, target.png, reconstruction.png, fit.json.
 
     Args:
@@ -88,15 +95,27 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
         out_dir: output folder; it also holds ``checkpoint.pt`` while (and after) fitting.
         config: the fit configuration (``config.size`` is the long side of the fit).
         device: torch device string (cpu or cuda:N).
-        regions: seed regions from a plan (None: uniform).
+        plan: a Plan (resampled to the fit size), ``"auto"`` to plan the photograph here (the
+            plan is written to ``out_dir/plan/``), or None for no planning (ablation SP):
+            uniform seeds, no region terms, order by size and position only.
         resume: continue from ``out_dir/checkpoint.pt``.
-        finalize: called on the fitted strokes before writing (stroke classifier, drawing order).
 
-    Ctrl-C (KeyboardInterrupt) or a crash saves a checkpoint first, then propagates.
+    With a plan, strokes are seeded per region, background strokes get the region terms, and
+    after the fit the stroke classifier gives every stroke its region and layer; then the
+    drawing order is computed. Ctrl-C (KeyboardInterrupt) or a crash saves a checkpoint first,
+    then propagates.
     """
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
     photo, target = prepare_target(image_path, config.size)
+    planned_here = isinstance(plan, str)
+    if planned_here:
+        if plan != "auto":
+            raise ValueError(f"plan must be a Plan, 'auto' or None, not {plan!r}")
+        plan = make_plan(photo)
+    elif plan is not None:
+        plan = plan.resized(*target.shape[:2])
+    regions = seed_regions(plan, photo, config.strokes) if plan is not None else None
     digest = target_digest(target)
     fitter = Fitter(target, LIGHT_TABLE, ABSORPTION, config, device, regions)
     if resume:
@@ -138,9 +157,9 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
         "binning": {"pair_capacity": fitter.capacity.capacity, "late_growths": fitter.capacity.late_growths},
     }
     strokes = fitter_strokes(fitter, meta={"source": str(image_path), "config": config.to_dict(),
-                                           "metrics": quality})
-    if finalize is not None:
-        strokes = finalize(strokes)
+                                           "metrics": quality, "planned": plan is not None})
+    strokes = classify_and_order(strokes, plan)
+    summary["plan"] = None if plan is None else {"regions": len(plan.regions), "notes": plan.notes}
     summary["coherent_fraction"] = coherent_fraction(strokes)
     summary["timings"]["total_s"] = time.perf_counter() - t_start
     strokes.meta["coherent_fraction"] = summary["coherent_fraction"]
@@ -149,4 +168,6 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
         save_png(tmp / "target.png", target)
         save_png(tmp / "reconstruction.png", reconstruction)
         (tmp / "fit.json").write_text(json.dumps(summary, indent=2))
-    return FitResult(strokes, target, reconstruction, summary)
+    if planned_here:
+        save_plan(out_dir / "plan", plan, photo)
+    return FitResult(strokes, target, reconstruction, summary, fitter.params.curve.copy())

@@ -116,7 +116,7 @@ class Fitter:
     def host_strokes(self) -> HostStrokes:
         h = self.params.host()
         return HostStrokes(h["means"], h["angles"], h["scales"], h["opacity"], h["offsets"],
-                           self.params.background.copy(), self.params.region.copy())
+                           self.params.background.copy(), self.params.region.copy(), self.params.curve.copy())
 
     def apply_topology(self) -> TopologyReport:
         """One topology pass; optimiser moments follow their points and strokes."""
@@ -129,7 +129,7 @@ class Fitter:
             return report
         old = self.params.leaves()
         new = StrokeParams.create(s.means, s.angles, s.scales, s.opacity, s.offsets, s.background,
-                                  s.region, self.params.unit_px, str(self.device))
+                                  s.region, s.curve, self.params.unit_px, str(self.device))
         for name, tensor in new.leaves().items():
             rows = point_src if name in ("means", "angles") else stroke_src
             remap_optimizer_state(self.optimizer, old[name], tensor, rows)
@@ -145,6 +145,7 @@ class Fitter:
         return {"iteration": self.iteration, "config": self.config.to_dict(),
                 "leaves": {k: v.detach().cpu() for k, v in p.leaves().items()},
                 "offsets": p.offsets.cpu(), "background": p.background, "region": p.region,
+                "curve": p.curve,
                 "unit_px": p.unit_px,
                 "optimizer": _optimizer_state_by_name(self.optimizer),
                 "scheduler": self.scheduler.state_dict(), "capacity": self.capacity.capacity}
@@ -155,6 +156,7 @@ class Fitter:
         params = StrokeParams(**{k: v.to(self.device).requires_grad_() for k, v in leaves.items()},
                               offsets=offsets, point_stroke=point_strokes(offsets, leaves["means"].shape[0]),
                               background=np.asarray(state["background"]), region=np.asarray(state["region"]),
+                              curve=np.asarray(state["curve"]),
                               unit_px=float(state["unit_px"]))
         old = self.params.leaves()
         for name, tensor in params.leaves().items():

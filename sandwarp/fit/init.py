@@ -11,39 +11,25 @@ from sandwarp.fit.config import FitConfig
 
 @dataclass
 class SeedRegion:
-    """Where strokes are seeded: a mask, its share of the strokes and the terms its strokes get.
+    """Where strokes are seeded: a mask, how many strokes and the terms its strokes get.
 
     Attributes:
         mask: (H, W) bool.
-        weight: relative number of strokes (e.g. area × detail).
+        count: number of initial curves seeded in the mask.
         background: strokes get the background terms (σ → 15 px, horizontal).
         region: plan region id recorded on the strokes.
     """
 
     mask: np.ndarray
-    weight: float
+    count: int
     background: bool = False
     region: int = -1
-
-
-def allocate(weights: np.ndarray, total: int) -> np.ndarray:
-    """Split ``total`` into integer counts ∝ ``weights`` (largest remainder), ≥ 1 each where weight > 0."""
-    w = np.maximum(np.asarray(weights, dtype=np.float64), 0.0)
-    if w.sum() <= 0:
-        return np.zeros(len(w), dtype=np.int64)
-    share = w / w.sum() * total
-    counts = np.floor(share).astype(np.int64)
-    counts[(w > 0) & (counts == 0)] = 1
-    rest = total - counts.sum()
-    if rest > 0:
-        counts[np.argsort(-(share - np.floor(share)))[:rest]] += 1
-    return counts
 
 
 def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Generator,
                  regions: list[SeedRegion] | None = None) -> dict[str, np.ndarray]:
     """Initial stroke arrays: means (P,2) px, angles (P,), scales (N,2) px, opacity (N,),
-    offsets (N+1,), background (N,) bool, region (N,) int32.
+    offsets (N+1,), background (N,) bool, region (N,) int32, curve (N,) int32 (initial curve id).
 
     Every curve is a straight run of ``config.points`` points ``init_spacing`` σ apart, with
     σ = ``init_coverage`` · sqrt(H·W / kernels), centred on a seed drawn uniformly from its region (the whole image without
@@ -52,15 +38,15 @@ def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Gene
     """
     long_side = max(height, width)
     if regions is None:
-        regions = [SeedRegion(np.ones((height, width), dtype=bool), 1.0)]
-    counts = allocate([r.weight for r in regions], config.strokes)
+        regions = [SeedRegion(np.ones((height, width), dtype=bool), config.strokes)]
     k = config.points
     sigma = config.init_coverage * np.sqrt(height * width / max(config.strokes * config.points, 1))
     length = config.init_spacing * sigma * max(config.points - 1, 1)
     t = np.linspace(-0.5, 0.5, k) if k > 1 else np.zeros(1)
     means, angles, background, region, scales = [], [], [], [], []
-    for reg, n in zip(regions, counts):
-        if n == 0:
+    for reg in regions:
+        n = reg.count
+        if n == 0 or not reg.mask.any():
             continue
         ys, xs = np.nonzero(reg.mask)
         pick = rng.integers(0, len(xs), size=n)
@@ -85,9 +71,12 @@ def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Gene
     if not config.curve_guidance:
         scales = np.repeat(scales, k, axis=0)
         background, region = np.repeat(background, k), np.repeat(region, k)
+        curve = np.repeat(np.arange(len(means) // k), k)
         k = 1
+    else:
+        curve = np.arange(len(means) // k)
     n_total = len(means) // k
     return {"means": means.astype(np.float32), "angles": angles.astype(np.float32),
             "scales": scales.astype(np.float32), "opacity": np.full(n_total, config.init_opacity, np.float32),
             "offsets": (np.arange(n_total + 1) * k).astype(np.int32), "background": background,
-            "region": region}
+            "region": region, "curve": curve.astype(np.int32)}

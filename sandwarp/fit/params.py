@@ -23,6 +23,8 @@ class StrokeParams:
         point_stroke: (P,) int32 stroke of every point (on the device).
         background: (N,) bool, strokes under the background region terms (host).
         region: (N,) int32 plan region of the stroke's seed, −1 = none (host).
+        curve: (N,) int32 initial curve the stroke descends from (host; one-point strokes of
+            the CG ablation share their curve's id).
         unit_px: pixels per position unit.
     """
 
@@ -34,11 +36,13 @@ class StrokeParams:
     point_stroke: torch.Tensor
     background: np.ndarray
     region: np.ndarray
+    curve: np.ndarray
     unit_px: float
 
     @staticmethod
     def create(means: np.ndarray, angles: np.ndarray, scales: np.ndarray, opacity: np.ndarray,
-               offsets: np.ndarray, background: np.ndarray, region: np.ndarray, unit_px: float,
+               offsets: np.ndarray, background: np.ndarray, region: np.ndarray, curve: np.ndarray,
+               unit_px: float,
                device: str) -> "StrokeParams":
         """Build leaf tensors on ``device`` from activated values: means px, angles rad, scales σ px, α."""
         f = lambda a: torch.tensor(np.asarray(a, dtype=np.float32), device=device, requires_grad=True)  # noqa: E731
@@ -50,6 +54,7 @@ class StrokeParams:
             opacity_logits=f(np.log(alpha / (1 - alpha))),
             offsets=offs, point_stroke=point_strokes(offs, int(np.asarray(means).shape[0])),
             background=np.asarray(background, dtype=bool), region=np.asarray(region, dtype=np.int32),
+            curve=np.asarray(curve, dtype=np.int32),
             unit_px=float(unit_px))
 
     @property

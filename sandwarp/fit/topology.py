@@ -27,6 +27,7 @@ class HostStrokes:
     offsets: np.ndarray  # (N+1,)
     background: np.ndarray  # (N,) bool
     region: np.ndarray  # (N,) int32
+    curve: np.ndarray  # (N,) int32 initial curve
 
     @property
     def n_strokes(self) -> int:
@@ -39,7 +40,7 @@ class HostStrokes:
         """Strokes rebuilt from source rows (points ``point_src`` grouped by ``offsets``)."""
         return HostStrokes(self.means[point_src], self.angles[point_src], self.scales[stroke_src],
                            self.opacity[stroke_src], offsets.astype(np.int32), self.background[stroke_src],
-                           self.region[stroke_src])
+                           self.region[stroke_src], self.curve[stroke_src])
 
 
 @dataclass
