@@ -360,3 +360,18 @@ def test_stroke_budget_follows_area_and_detail():
     big = sample_in_region(plan, 1, 50, np.random.default_rng(0), height=120, width=160)
     assert np.all(big[:, 0] >= 80)
     assert np.array_equal(background_mask(plan), left)
+
+
+@pytest.mark.parametrize("change", [lambda d, p: d.update(format="sandwarp.plan/0"),
+                                    lambda d, p: Image.new("L", (30, 20), 255).save(p / d["regions"][1]["mask"]),
+                                    lambda d, p: d["regions"][2].update(order=0)])
+def test_cli_fit_refuses_bad_plan_files(tmp_path, capsys, change):
+    plan_path = _edit(tmp_path, change)
+    Image.fromarray(skimage.data.coffee()[:120, :160]).save(tmp_path / "in.png")
+    out = tmp_path / "fit"
+    code, _, err = run_cli(["fit", str(tmp_path / "in.png"), "-o", str(out), "--plan", str(plan_path),
+                            "--device", "cpu", "--iterations", "1"], capsys)
+    assert code == 1
+    lines = [line for line in err.strip().splitlines() if line and not line.startswith("device:")]
+    assert len(lines) == 1 and lines[0].startswith("Error: "), err
+    assert not out.exists()
