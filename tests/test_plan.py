@@ -219,7 +219,8 @@ def test_cli_plan_writes_plan(tmp_path, capsys):
     assert plan.width == 96 and "regions" in out
 
 
-@pytest.mark.parametrize("case", ["missing image", "broken image", "output is a file", "missing SAM checkpoint"])
+@pytest.mark.parametrize("case", ["missing image", "broken image", "output is a file", "output under a file",
+                                  "missing SAM checkpoint"])
 def test_cli_plan_bad_input(tmp_path, capsys, case):
     image = tmp_path / "in.png"
     Image.fromarray(skimage.data.coffee()[:64, :64]).save(image)
@@ -231,6 +232,9 @@ def test_cli_plan_bad_input(tmp_path, capsys, case):
         image.write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     elif case == "output is a file":
         out.write_text("x")
+    elif case == "output under a file":
+        (tmp_path / "blocker").write_text("x")
+        out = tmp_path / "blocker" / "plan"
     else:
         extra = ["--sam-checkpoint", str(tmp_path / "sam_vit_b.pth")]
     code, _, err = run_cli(["plan", str(image), "-o", str(out)] + extra, capsys)

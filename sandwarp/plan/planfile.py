@@ -151,6 +151,13 @@ def save_plan(directory: str | os.PathLike, plan: Plan, image: np.ndarray | None
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise SandwarpError(f"plan output {directory} exists and is not a directory")
+    try:
+        return _write_plan(directory, plan, image)
+    except OSError as exc:
+        raise SandwarpError(f"cannot write the plan to {directory}: {exc.strerror or exc}") from None
+
+
+def _write_plan(directory: Path, plan: Plan, image: np.ndarray | None) -> Path:
     with atomic_dir(directory) as tmp:
         (tmp / "masks").mkdir()
         mask_paths = {}
