@@ -57,7 +57,8 @@ def foreground_score(rgb: np.ndarray, n_segments: int = 200) -> np.ndarray:
 
     Per SLIC superpixel: 0.45 × Lab contrast to the closest quarter of border superpixels,
     0.15 × spectral-residual saliency, 0.2 × centre prior (σ = 0.25 of the image), 0.2 ×
-    sharpness (local |Laplacian|).
+    sharpness (local |Laplacian|).  Only the blurrier half of the border superpixels stands for
+    the background (an in-focus border is often the subject running off the frame).
     """
     h, w = rgb.shape[:2]
     bgr = (np.clip(rgb[..., ::-1], 0, 1) * 255).astype(np.uint8).copy()
@@ -73,6 +74,7 @@ def foreground_score(rgb: np.ndarray, n_segments: int = 200) -> np.ndarray:
     feats = _segment_means(seg, np.dstack([rgb2lab(rgb), saliency, sharp, xs / w, ys / h]), n)
     lab, sal, foc, cx, cy = feats[:, :3], feats[:, 3], feats[:, 4], feats[:, 5], feats[:, 6]
     border = np.unique(np.concatenate([seg[0], seg[-1], seg[:, 0], seg[:, -1]]))
+    border = border[foc[border] <= np.median(foc[border])]
     dist = np.linalg.norm(lab[:, None, :] - lab[None, border, :], axis=2)
     k = max(1, len(border) // 4)
     contrast = np.sort(dist, axis=1)[:, :k].mean(axis=1)
