@@ -97,7 +97,8 @@ class Plan:
         """The plan at another size of the same aspect (masks resampled); regions that vanish are dropped."""
         if (height, width) == (self.height, self.width):
             return self
-        if abs(height * self.width - width * self.height) > max(self.height, self.width):
+        # both sizes are rounded from one aspect ratio: |h·W − w·H| ≤ (W + w) / 2; allow twice that
+        if abs(height * self.width - width * self.height) > max(self.height, self.width) + max(height, width):
             raise SandwarpError(f"plan is {self.width}x{self.height} and cannot be used for a "
                                 f"{width}x{height} image (different aspect ratio)")
         regions, notes = [], list(self.notes)
@@ -268,7 +269,7 @@ def load_plan(path: str | os.PathLike, height: int | None = None, width: int | N
     """Read and validate a plan (``plan.json`` or the directory holding it).
 
     With ``height`` and ``width`` (the fit's image size) the masks are resampled to that size
-    when the aspect ratio matches (within a pixel of rounding); another aspect is refused.
+    when the aspect ratio matches (up to the rounding of both sizes); another aspect is refused.
 
     Raises:
         SandwarpError: missing or unreadable file, another format version, missing fields,
