@@ -51,7 +51,7 @@ def _device(name: str) -> str:
 @click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="particles.npz to write.")
 @click.option("--budget", type=click.IntRange(1, 200_000_000), default=250_000, show_default=True,
-              help="Most particles to make.")
+              help="Most particles to make (simulation cost grows with it: ~20k suits a CPU, 1M a GPU).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
 @click.option("--canvas-width", type=float, default=0.3, show_default=True, help="Width of the picture on the table, m.")
 @click.option("--thickness", type=float, default=1e-3, show_default=True,
@@ -90,6 +90,11 @@ def simulate(particles_path, out_dir, edits_path, seconds, device, fps, cfl, **m
     edits = load_edits(edits_path, particles.domain.image_size) if edits_path is not None else []
     writable_dir(out_dir)
     config = SimConfig() if cfl is None else SimConfig(cfl=cfl)
+    dom = particles.domain
+    dt = config.cfl * dom.dx / particles.material.wave_speed
+    nx, ny, nz = dom.resolution
+    click.echo(f"{particles.count} particles, grid {nx}x{ny}x{nz}; CFL step ≈ {dt:.2g} s, "
+               f"≈ {seconds / dt:,.0f} steps", err=True)
     result = run_simulation(particles, edits, seconds=seconds, device=_device(device), out_dir=out_dir, fps=fps,
                             config=config)
     r = result.record
