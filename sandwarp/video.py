@@ -222,6 +222,66 @@ def _draw_markers(rgb: torch.Tensor, points: np.ndarray, radius: float) -> None:
         rgb[y0:y1, x0:x1] = rgb[y0:y1, x0:x1] * (1 - outer) + fill * outer
 
 
+@contextlib.contextmanager
+def _one_cpu_thread(device: torch.device):
+    """On the CPU, run torch single-threaded: the per-frame tensors are small, and on a busy
+    machine torch's thread pool waits for cores far longer than the work takes."""
+    if device.type != "cpu":
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+class _ProcessCanvas:
+    """The sand laid so far: a density accumulator and its colour, advanced frame by frame."""
+
+    def __init__(self, strokes: Strokes, schedule: np.ndarray, height: int, width: int, device: str):
+        self.kernels = _KernelSet(strokes, height, width, device)
+        self.schedule = schedule
+        self.lengths = strokes.lengths.astype(np.int64)
+        self.offsets = strokes.offsets[:-1].astype(np.int64)
+        dev = self.kernels.device
+        self.background = torch.as_tensor(strokes.background, dtype=torch.float32, device=dev)
+        self.absorption = torch.as_tensor(strokes.absorption, dtype=torch.float32, device=dev)
+        self.accumulated = torch.zeros(height, width, dtype=torch.float32, device=dev)
+        self.picture = composite(self.accumulated, self.background, self.absorption)  # kept in step
+        self.laid = np.zeros(strokes.n_strokes, np.int64)
+        self.marker_radius = max(2.5, 0.011 * max(height, width))
+
+    def frame(self, t: float, marker: bool) -> torch.Tensor:
+        """(H, W, 3) colour at time ``t`` (≥ the previous call's): adds the newly completed kernels
+        to the accumulator, and shows the fractional kernels on a copy."""
+        laid, frac = progress_at(self.schedule, self.lengths, t)
+        new = _new_kernels(self.offsets, self.laid, laid)
+        self.laid = laid
+        if len(new):
+            piece = self.kernels.splat(new)
+            if piece is not None:
+                d, y0, x0 = piece
+                box = (slice(y0, y0 + d.shape[0]), slice(x0, x0 + d.shape[1]))
+                self.accumulated[box] += d
+                self.picture[box] = composite(self.accumulated[box], self.background, self.absorption)
+        shown = self.picture.clone()
+        partial = np.flatnonzero(frac > 0)
+        if len(partial):
+            piece = self.kernels.splat(self.offsets[partial] + laid[partial], frac[partial])
+            if piece is not None:
+                d, y0, x0 = piece
+                box = (slice(y0, y0 + d.shape[0]), slice(x0, x0 + d.shape[1]))
+                shown[box] = composite(self.accumulated[box] + d, self.background, self.absorption)
+        if marker:
+            active = np.flatnonzero((laid < self.lengths) & ((laid > 0) | (frac > 0)))
+            if len(active):
+                at = self.offsets[active] + np.where(frac[active] > 0, laid[active], laid[active] - 1)
+                _draw_markers(shown, self.kernels.means_host[at], self.marker_radius)
+        return shown
+
+
 @torch.no_grad()
 def process_frames(strokes: Strokes, schedule: np.ndarray, n_frames: int, size: int | None = None,
                    device: str = "cpu", marker: bool = False, as_uint8: bool = False) -> Iterator[np.ndarray]:
@@ -246,44 +306,15 @@ def process_frames(strokes: Strokes, schedule: np.ndarray, n_frames: int, size: 
     if n_frames < 2:
         raise SandwarpError(f"a process video needs at least 2 frames, got {n_frames}")
     height, width = output_size(strokes, size)
-    kernels = _KernelSet(strokes, height, width, device)
-    lengths = strokes.lengths.astype(np.int64)
-    offsets = strokes.offsets[:-1].astype(np.int64)
-    background = torch.as_tensor(strokes.background, dtype=torch.float32, device=kernels.device)
-    absorption = torch.as_tensor(strokes.absorption, dtype=torch.float32, device=kernels.device)
-    accumulated = torch.zeros(height, width, dtype=torch.float32, device=kernels.device)
-    picture = composite(accumulated, background, absorption)  # colour of ``accumulated``, kept in step
-    laid_before = np.zeros(strokes.n_strokes, np.int64)
-    marker_radius = max(2.5, 0.011 * max(height, width))
+    canvas = _ProcessCanvas(strokes, schedule, height, width, device)
     for f in range(n_frames):
         t = 1.0 if f == n_frames - 1 else f / (n_frames - 1)
-        laid, frac = progress_at(schedule, lengths, t)
-        new = _new_kernels(offsets, laid_before, laid)
-        laid_before = laid
-        if len(new):
-            piece = kernels.splat(new)
-            if piece is not None:
-                d, y0, x0 = piece
-                box = (slice(y0, y0 + d.shape[0]), slice(x0, x0 + d.shape[1]))
-                accumulated[box] += d
-                picture[box] = composite(accumulated[box], background, absorption)
-        shown = picture.clone()
-        partial = np.flatnonzero(frac > 0)
-        if len(partial):
-            piece = kernels.splat(offsets[partial] + laid[partial], frac[partial])
-            if piece is not None:
-                d, y0, x0 = piece
-                box = (slice(y0, y0 + d.shape[0]), slice(x0, x0 + d.shape[1]))
-                shown[box] = composite(accumulated[box] + d, background, absorption)
-        if marker:
-            active = np.flatnonzero((laid < lengths) & ((laid > 0) | (frac > 0)))
-            if len(active):
-                at = offsets[active] + np.where(frac[active] > 0, laid[active], laid[active] - 1)
-                _draw_markers(shown, kernels.means_host[at], marker_radius)
-        if as_uint8:
-            yield shown.clamp_(0.0, 1.0).mul_(255.0).add_(0.5).to(torch.uint8).cpu().numpy()
-        else:
-            yield shown.cpu().numpy()
+        with _one_cpu_thread(canvas.kernels.device):
+            shown = canvas.frame(t, marker)
+            if as_uint8:
+                shown = shown.clamp_(0.0, 1.0).mul_(255.0).add_(0.5).to(torch.uint8)
+            out = shown.cpu().numpy()
+        yield out
 
 
 # ------------------------------------------------------------------------------------- encoding

@@ -21,6 +21,7 @@ import sys
 import time
 
 import numpy as np
+import torch
 
 from sandwarp.order import order_strokes
 from sandwarp.render import render_strokes
@@ -60,10 +61,16 @@ def naive_frames_per_second(strokes: Strokes, n_frames: int, size: int, device: 
     h, w = output_size(strokes, size)
     seq = np.argsort(strokes.order)
     picks = np.linspace(0, strokes.n_strokes, samples).astype(int)
-    t = time.perf_counter()
-    for m in picks:
-        render_strokes(strokes, device, subset=seq[:m], height=h, width=w)
-    return samples / (time.perf_counter() - t)
+    threads = torch.get_num_threads()
+    if device == "cpu":
+        torch.set_num_threads(1)  # as process_frames does on the CPU
+    try:
+        t = time.perf_counter()
+        for m in picks:
+            render_strokes(strokes, device, subset=seq[:m], height=h, width=w)
+        return samples / (time.perf_counter() - t)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def main(argv=None) -> None:
