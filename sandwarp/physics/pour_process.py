@@ -28,7 +28,7 @@ from sandwarp.physics.render import beer_lambert, column_maps, footprint_sigma
 from sandwarp.physics.solver import MPMSolver
 from sandwarp.strokes import Strokes
 
-CONTROL_DT = 0.002  # s between releases of waiting sand
+CONTROL_DT = 0.005  # s between releases of waiting sand (a few CUDA-graph launches at fine grids)
 
 
 def release_times(strokes: Strokes, particles: Particles, pour_seconds: float, rng: np.random.Generator,
