@@ -17,7 +17,9 @@ stylized target the fit used:
 * coherence: the fraction of curves whose neighbouring kernels stay closer than 2 σ_long
   (``sandwarp.strokes.coherent_fraction``). For w/o CG the curves are the initial curves its
   one-point strokes came from (``groups=FitResult.curve``), which is what "kernels stop forming
-  strokes" means; for the others it is fit.json's figure (each stroke a curve).
+  strokes" means; for the others it is fit.json's figure (each stroke a curve). The column
+  "by-curve" groups every variant's strokes by their initial curve, for a like-for-like view
+  (a split that moves the parts of a curve apart counts against it there).
 
 Rows are means over the images (``--per-image`` adds one block per image). After the table,
 each direction the paper reports is checked on these numbers and printed as reproduced or not
@@ -55,6 +57,7 @@ from tqdm import tqdm
 from sandwarp.atomic import write_text
 from sandwarp.baselines import grid_parallel_schedule, random_schedule, raster_schedule
 from sandwarp.cli.options import fit_config_from_options
+from sandwarp.errors import SandwarpError
 from sandwarp.fit.api import fit_image
 from sandwarp.fit.config import PRESETS, FitConfig
 from sandwarp.metrics import WEIGHT_FREE_DISTANCE, ddc, distance_curve, load_lpips, one_minus_ssim, score_image
@@ -114,10 +117,10 @@ def photograph(name: str, folder: Path) -> Path:
     """Write skimage.data.<name>() as a PNG in ``folder`` and return its path."""
     loader = getattr(skimage.data, name, None)
     if not callable(loader):
-        raise ValueError(f"skimage.data has no image {name!r}")
+        raise SandwarpError(f"skimage.data has no image {name!r}")
     image = np.asarray(loader())
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise ValueError(f"skimage.data.{name} is not an 8-bit photograph (dtype {image.dtype}, shape {image.shape})")
+        raise SandwarpError(f"skimage.data.{name} is not an 8-bit photograph (dtype {image.dtype}, shape {image.shape})")
     path = folder / f"{name}.png"
     Image.fromarray(image).save(path)
     return path
@@ -131,7 +134,7 @@ def fit_row(result, lpips) -> dict:
                  else coherent_fraction(result.strokes, groups=result.curve))
     topo = result.summary["topology"]
     return {**scores, "strokes": result.summary["strokes"], "kernels": result.summary["kernels"],
-            "coherence": coherence, "strokes_merged": topo["strokes_merged"], "splits": topo["splits"],
+            "coherence": coherence, "coherence_by_curve": coherent_fraction(result.strokes, groups=result.curve), "strokes_merged": topo["strokes_merged"], "splits": topo["splits"],
             "pruned": topo["pruned"], "fit_s": result.summary["timings"]["fit_s"]}
 
 
@@ -169,14 +172,15 @@ def fmt(value, spec: str) -> str:
 def print_table(rows: dict[str, dict], title: str) -> None:
     print(f"\n{title}")
     head = f"{'Method':14s} {'LPIPS↓':>7s} {'SSIM↑':>6s} {'PSNR↑':>7s} {'#Strokes':>9s} {'strokes':>8s} " \
-           f"{'kernels':>8s} {'coherence':>9s} {'merged':>7s} {'splits':>7s}"
+           f"{'kernels':>8s} {'coherence':>9s} {'by-curve':>8s} {'merged':>7s} {'splits':>7s}"
     print(head)
     print("-" * len(head))
     for v in VARIANTS:
         r = rows[v.label]
         rel = fmt(r["strokes_rel_pct"], "+.1f") + ("%" if r["strokes_rel_pct"] is not None else "")
         print(f"{v.label:14s} {fmt(r['lpips'], '7.3f'):>7s} {r['ssim']:6.3f} {r['psnr']:7.2f} {rel:>9s} "
-              f"{r['strokes']:8.0f} {r['kernels']:8.0f} {r['coherence']:9.3f} {r['strokes_merged']:7.0f} "
+              f"{r['strokes']:8.0f} {r['kernels']:8.0f} {r['coherence']:9.3f} {r['coherence_by_curve']:8.3f} "
+              f"{r['strokes_merged']:7.0f} "
               f"{r['splits']:7.0f}")
 
 
@@ -202,8 +206,9 @@ def print_directions(checks: list[dict]) -> None:
     print("\nPaper directions on these numbers (means over images):")
     for c in checks:
         verdict = "reproduced" if c["reproduced"] else "NOT reproduced"
+        relative = f", {100 * c['difference'] / c['full']:+.1f}%" if c["column"] == "strokes" else ""
         print(f"  {c['direction']:26s} {verdict:15s} {c['column']}: full {c['full']:.3f}, "
-              f"ablated {c['ablated']:.3f} (difference {c['difference']:+.3f}); "
+              f"ablated {c['ablated']:.3f} (difference {c['difference']:+.3f}{relative}); "
               f"holds on {c['images_agreeing']}/{c['images']} images")
 
 
@@ -247,6 +252,13 @@ def parse_args(argv):
 
 def main(argv=None):
     args = parse_args(argv)
+    try:
+        run(args)
+    except SandwarpError as exc:
+        raise SystemExit(f"Error: {exc}") from None
+
+
+def run(args) -> None:
     device = resolve_device(args.device)
     on_gpu = device.startswith("cuda")
     preset = args.preset or ("paper" if on_gpu else "preview")
@@ -271,10 +283,7 @@ def main(argv=None):
         out_root = Path(args.keep) if args.keep else scratch / "fits"
         images = {}
         for name in args.images:
-            try:
-                images[name] = photograph(name, scratch)
-            except ValueError as exc:
-                raise SystemExit(f"Error: {exc}") from None
+            images[name] = photograph(name, scratch)
         bar = tqdm(total=len(images) * len(VARIANTS), desc="ablation fits", unit="fit", file=sys.stderr)
         for name, path in images.items():
             rows = {}
