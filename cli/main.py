@@ -24,9 +24,10 @@ def _register() -> None:
     from sandwarp.cli.fit import fit
     from sandwarp.cli.physics import lift, simulate
     from sandwarp.cli.plan import plan
+    from sandwarp.cli.studio import studio
     from sandwarp.cli.video import render_video
 
-    for command in (fit, evaluate, plan, render_video, lift, simulate):
+    for command in (fit, evaluate, plan, render_video, lift, simulate, studio):
         app.add_command(command)
 
 

@@ -1,0 +1,76 @@
+"""Frames of the live sand: the Beer–Lambert top-down view (or the shaded oblique view), encoded for the page.
+
+The top-down view splats the solver's own device arrays with ``kernels.sand_render`` (no copy of
+the particles to the host), at a view of (h, w) px over the picture: a view pixel is
+``world_per_pixel · W / w`` metres and the footprint σ is scaled with it.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import warp as wp
+
+from sandwarp.images import to_uint8
+from sandwarp.kernels import sand_render
+from sandwarp.physics.render import render_oblique
+from sandwarp.physics.solver import MPMSolver
+
+VIEWS = ("top", "oblique")
+
+
+class FrameRenderer:
+    """Renders a solver's active particles at ``view_size`` (h, w) px.
+
+    Args:
+        solver: the running solver (its arrays are read in place).
+        view_size: (h, w) px of the frame; the picture's aspect is kept by the caller.
+        sigma: footprint σ in picture pixels (``physics.render.footprint_sigma``), fixed for a session.
+    """
+
+    def __init__(self, solver: MPMSolver, view_size: tuple[int, int], sigma: float):
+        self.solver = solver
+        h, w = view_size
+        dom = solver.domain
+        self.view_size = (int(h), int(w))
+        self.pixel = dom.world_per_pixel * dom.image_size[1] / w  # m per view pixel
+        self.sigma = max(0.45, sigma * w / dom.image_size[1])
+        dev = solver.device
+        self._thickness = wp.zeros((h, w), dtype=float, device=dev)
+        self._depth = wp.zeros((h, w), dtype=wp.vec3, device=dev)
+        self._rgb = wp.zeros((h, w), dtype=wp.vec3, device=dev)
+        self._background = wp.vec3(*[float(c) for c in solver.background])
+
+    def render(self, view: str = "top") -> np.ndarray:
+        """(h, w, 3) float32 top-down colour, or (h', w, 3) oblique view, in [0, 1]."""
+        s, dev = self.solver, self.solver.device
+        n = s.n_active
+        self._thickness.zero_()
+        self._depth.zero_()
+        if n:
+            color = wp.array(np.ascontiguousarray(s.color[:n]), dtype=wp.vec3, device=dev)
+            wp.launch(sand_render.splat_columns, dim=n, device=dev,
+                      inputs=[s.x, s.vol, color, n, float(self.pixel), float(self.sigma), self._thickness,
+                              self._depth])
+        wp.launch(sand_render.beer_lambert, dim=self.view_size, device=dev,
+                  inputs=[self._depth, self._background, self._rgb])
+        top = self._rgb.numpy()
+        if view == "oblique":
+            return render_oblique(self._thickness.numpy(), top, self.pixel, dev)
+        return top
+
+
+def encode(rgb: np.ndarray, fmt: str = ".jpg", quality: int = 90) -> bytes:
+    """JPEG (or PNG with ``fmt='.png'``) bytes of an (h, w, 3) float [0, 1] image."""
+    bgr = cv2.cvtColor(to_uint8(rgb), cv2.COLOR_RGB2BGR)
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if fmt == ".jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    ok, buf = cv2.imencode(fmt, bgr, params)
+    if not ok:
+        raise RuntimeError(f"cannot encode a frame as {fmt}")
+    return buf.tobytes()
+
+
+def decode(data: bytes) -> np.ndarray:
+    """(h, w, 3) uint8 RGB of encoded frame bytes."""
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

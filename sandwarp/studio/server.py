@@ -1,0 +1,232 @@
+"""The studio's web server (aiohttp): the page, the WebSocket of actions and frames, the session's downloads.
+
+Security: the page and the WebSocket answer only requests whose ``Host`` is one of the allowed
+host names at the bound port (127.0.0.1, localhost and ::1, plus any given), so another web site
+cannot reach the studio through DNS rebinding; the WebSocket also refuses any ``Origin`` but the
+studio's own.  Messages are parsed by ``protocol.parse_message`` (size-limited, validated); a
+refused message is answered with an error and the connection and the session go on.  Downloads
+are the files the session wrote, by name from the session's own list — the page never names a
+path.  Each client has its own outbox (the newest frame and a bounded list of messages), so a
+slow or broken client drops frames or its connection without holding up the session or the
+others.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import weakref
+from collections import deque
+from collections.abc import Iterable
+from importlib import resources
+from urllib.parse import urlsplit
+
+from aiohttp import WSMsgType, web
+
+from sandwarp.studio.protocol import MAX_MESSAGE_BYTES, ProtocolError, parse_message
+from sandwarp.studio.session import Session
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+MAX_QUEUED_COMMANDS = 2000  # commands waiting for the session; beyond, the page is told to slow down
+_STATIC = {"index.html": "text/html", "studio.js": "text/javascript"}
+log = logging.getLogger("sandwarp.studio")
+
+
+class _Client:
+    """One WebSocket: the newest frame not yet sent and the messages not yet sent."""
+
+    def __init__(self, ws: web.WebSocketResponse):
+        self.ws = ws
+        self.frame: bytes | None = None
+        self.messages: deque = deque(maxlen=256)
+        self.wake = asyncio.Event()
+
+    def push_frame(self, frame: bytes) -> None:
+        self.frame = frame
+        self.wake.set()
+
+    def push_message(self, message: dict) -> None:
+        self.messages.append(message)
+        self.wake.set()
+
+    async def pump(self) -> None:
+        while not self.ws.closed:
+            await self.wake.wait()
+            self.wake.clear()
+            while self.messages and not self.ws.closed:
+                await self.ws.send_json(self.messages.popleft())
+            if self.frame is not None and not self.ws.closed:
+                frame, self.frame = self.frame, None
+                await self.ws.send_bytes(frame)
+
+
+class _Hub:
+    """Fans the session's frames and messages (from its thread) out to the clients (on the event loop)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop):
+        self.loop = loop
+        self.clients: weakref.WeakSet[_Client] = weakref.WeakSet()
+        self.last_frame: bytes | None = None
+
+    def on_frame(self, frame: bytes) -> None:
+        self.last_frame = frame
+        self.loop.call_soon_threadsafe(self._each, "push_frame", frame)
+
+    def on_message(self, message: dict) -> None:
+        self.loop.call_soon_threadsafe(self._each, "push_message", message)
+
+    def _each(self, method: str, item) -> None:
+        for client in list(self.clients):
+            getattr(client, method)(item)
+
+
+STATE = web.AppKey("studio", dict)  # {"port": the port the studio answers at, "hub": its _Hub}
+
+
+def allowed_hosts(host: str, extra: Iterable[str] = ()) -> set[str]:
+    """Host names the studio answers to when bound to ``host``."""
+    names = set(LOCAL_HOSTS) | {h.lower() for h in extra}
+    if host not in ("0.0.0.0", "::", ""):
+        names.add(host.lower())
+    return names
+
+
+def _split_host(value: str) -> tuple[str, int | None]:
+    try:
+        parts = urlsplit(f"//{value}")
+        return (parts.hostname or "").lower(), parts.port
+    except ValueError:
+        return "", None
+
+
+def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.Application:
+    """The aiohttp application over ``session``, answering ``hosts`` at ``app[STATE]["port"]``
+    (``port``, or set by ``serve`` once the socket is bound)."""
+
+    def host_ok(request: web.Request) -> bool:
+        name, p = _split_host(request.headers.get("Host", ""))
+        return name in hosts and p == request.app[STATE]["port"]
+
+    def origin_ok(request: web.Request) -> bool:
+        origin = request.headers.get("Origin")
+        if origin is None:
+            return False
+        try:
+            parts = urlsplit(origin)
+            return (parts.scheme == "http" and (parts.hostname or "").lower() in hosts
+                    and parts.port == request.app[STATE]["port"])
+        except ValueError:
+            return False
+
+    @web.middleware
+    async def guard(request: web.Request, handler):
+        if not host_ok(request):
+            return web.Response(status=403, text="forbidden host\n")
+        response = await handler(request)
+        response.headers.setdefault("X-Content-Type-Options", "nosniff")
+        response.headers.setdefault("Cache-Control", "no-store")
+        response.headers.setdefault(
+            "Content-Security-Policy",
+            "default-src 'self'; img-src 'self' blob: data:; connect-src 'self'; style-src 'self' 'unsafe-inline'")
+        return response
+
+    app = web.Application(middlewares=[guard], client_max_size=MAX_MESSAGE_BYTES)
+    app[STATE] = {"port": port, "hub": None}
+    static = resources.files("sandwarp.studio") / "static"
+
+    async def page(request: web.Request) -> web.Response:
+        name = request.match_info.get("name", "index.html")
+        if name not in _STATIC:
+            raise web.HTTPNotFound()
+        return web.Response(body=(static / name).read_bytes(), content_type=_STATIC[name], charset="utf-8")
+
+    async def download(request: web.Request) -> web.StreamResponse:
+        path = session.files.get(request.match_info["name"])
+        if path is None or not path.is_file():
+            raise web.HTTPNotFound()
+        return web.FileResponse(path, headers={"Content-Disposition": f'attachment; filename="{path.name}"'})
+
+    async def socket(request: web.Request) -> web.StreamResponse:
+        if not origin_ok(request):
+            return web.Response(status=403, text="foreign origin\n")
+        ws = web.WebSocketResponse(max_msg_size=4 * MAX_MESSAGE_BYTES, heartbeat=30.0)
+        await ws.prepare(request)
+        client = _Client(ws)
+        hub = request.app[STATE]["hub"]
+        hub.clients.add(client)
+        client.push_message(session.hello())
+        if hub.last_frame is not None:
+            client.push_frame(hub.last_frame)
+        pump = asyncio.ensure_future(client.pump())
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT or msg.type == WSMsgType.BINARY:
+                    _receive(session, client, msg.data)
+                elif msg.type == WSMsgType.ERROR:
+                    break
+        except Exception:  # one client's failure never reaches the server
+            log.exception("studio: client connection failed")
+        finally:
+            hub.clients.discard(client)
+            pump.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await pump
+            await ws.close()
+        return ws
+
+    async def started(app: web.Application) -> None:
+        hub = _Hub(asyncio.get_running_loop())
+        app[STATE]["hub"] = hub
+        session.listeners.append((hub.on_frame, hub.on_message))
+        session.start()
+
+    async def closing(app: web.Application) -> None:
+        for client in list(app[STATE]["hub"].clients):
+            await client.ws.close()
+
+    async def stopped(app: web.Application) -> None:
+        await asyncio.get_running_loop().run_in_executor(None, session.stop)
+
+    app.router.add_get("/", page)
+    app.router.add_get("/{name:(index\\.html|studio\\.js)}", page)
+    app.router.add_get("/files/{name}", download)
+    app.router.add_get("/ws", socket)
+    app.on_startup.append(started)
+    app.on_shutdown.append(closing)
+    app.on_cleanup.append(stopped)
+    return app
+
+
+def _receive(session: Session, client: _Client, data) -> None:
+    """Validate one message and queue it for the session, or tell the client why not."""
+    try:
+        command = parse_message(data, session.limits)
+        if session.pending_commands() > MAX_QUEUED_COMMANDS:
+            raise ProtocolError("the session is busy: too many actions waiting")
+    except ProtocolError as exc:
+        client.push_message({"type": "error", "message": str(exc)})
+        return
+    session.submit(command)
+
+
+async def serve(session: Session, host: str, port: int, extra_hosts: Iterable[str] = (),
+                ready=None, stop: asyncio.Event | None = None) -> None:
+    """Serve ``session`` at http://host:port until ``stop`` is set (or the task is cancelled).
+
+    ``ready(url, port)`` is called once the socket is bound (``port`` 0 picks a free one).
+    """
+    app = make_app(session, allowed_hosts(host, extra_hosts))
+    runner = web.AppRunner(app, handle_signals=False, access_log=None)
+    try:
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        await site.start()
+        bound = runner.addresses[0][1]
+        app[STATE]["port"] = bound
+        shown = f"[{host}]" if ":" in host else host
+        if ready is not None:
+            ready(f"http://{shown}:{bound}/", bound)
+        await (stop.wait() if stop is not None else asyncio.Event().wait())
+    finally:
+        await runner.cleanup()
