@@ -92,6 +92,38 @@ def log_singular(sig: wp.vec3) -> wp.vec3:
                    wp.log(wp.max(sig[2], SIGMA_MIN)))
 
 
+@wp.struct
+class ElasticState:
+    """A particle's state after plasticity: elastic F, Kirchhoff stress τ (Pa), volume correction (log J)."""
+
+    deform: wp.mat33
+    stress: wp.mat33
+    volume_correction: float
+
+
+@wp.func
+def return_mapping(f_trial: wp.mat33, vc: float, mu: float, lam: float, alpha: float, tip: float) -> ElasticState:
+    """Drucker–Prager plasticity of a trial elastic deformation gradient, with volume correction.
+
+    F_trial = U diag(σ) Vᵀ (``wp.svd3``), ε = log σ.  The volume correction v_c (Tampubolon et al.
+    2017) is the log-volume the sand gained by separating (projections to the tip); it is added to
+    the trace before the projection, so re-compressed loose sand carries no pressure until it is
+    back to its packed volume: ε_new = P(ε + v_c/3), v_c ← v_c + tr ε − tr ε_new.  Returns
+    F = U exp(ε_new) Vᵀ, τ = U diag(2μ ε_new + λ tr ε_new) Uᵀ and the new v_c.
+    """
+    u = wp.mat33()
+    sig = wp.vec3()
+    vv = wp.mat33()
+    wp.svd3(f_trial, u, sig, vv)
+    eps_trial = log_singular(sig)
+    eps = dp_project(eps_trial + wp.vec3(vc / 3.0), mu, lam, alpha, tip)
+    out = ElasticState()
+    out.deform = u * wp.diag(wp.vec3(wp.exp(eps[0]), wp.exp(eps[1]), wp.exp(eps[2]))) * wp.transpose(vv)
+    out.stress = hencky_kirchhoff(u, eps, mu, lam)
+    out.volume_correction = vc + (eps_trial[0] + eps_trial[1] + eps_trial[2]) - (eps[0] + eps[1] + eps[2])
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Quadratic B-spline stencil
 # ---------------------------------------------------------------------------------------------
@@ -329,17 +361,8 @@ def g2p(
     moved = wp.vec3(wp.clamp(moved[0], lo[0], hi[0]), wp.clamp(moved[1], lo[1], hi[1]),
                     wp.clamp(moved[2], wp.max(lo[2], 0.0), hi[2]))
     f_trial = (wp.identity(3, dtype=float) + h * new_c) * deform[p]
-    u = wp.mat33()
-    sig = wp.vec3()
-    vv = wp.mat33()
-    wp.svd3(f_trial, u, sig, vv)  # f_trial = U diag(σ) Vᵀ
-    eps_trial = log_singular(sig)
-    vc = volume_correction[p]
-    eps = dp_project(eps_trial + wp.vec3(vc / 3.0), mu, lam, alpha, tip)
-    volume_correction[p] = vc + (eps_trial[0] + eps_trial[1] + eps_trial[2]) - (eps[0] + eps[1] + eps[2])
-    sig_new = wp.vec3(wp.exp(eps[0]), wp.exp(eps[1]), wp.exp(eps[2]))
-    f_new = u * wp.diag(sig_new) * wp.transpose(vv)
-    tau = hencky_kirchhoff(u, eps, mu, lam)
+    state = return_mapping(f_trial, volume_correction[p], mu, lam, alpha, tip)
+    tau = state.stress
     speed = wp.length(new_v)
     if not (wp.isfinite(speed) and wp.isfinite(moved[0] + moved[1] + moved[2])
             and wp.isfinite(tau[0, 0] + tau[1, 1] + tau[2, 2] + tau[0, 1] + tau[0, 2] + tau[1, 2])):
@@ -348,8 +371,9 @@ def g2p(
     x[p] = moved
     v[p] = new_v
     affine[p] = new_c
-    deform[p] = f_new
+    deform[p] = state.deform
     stress[p] = tau
+    volume_correction[p] = state.volume_correction
     wp.atomic_max(max_speed, 0, speed)
 
 

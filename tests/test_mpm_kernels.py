@@ -36,6 +36,25 @@ def _hencky_of(f: wp.array(dtype=wp.mat33), mu: float, lam: float, eps_out: wp.a
     recon[i] = u * wp.diag(s) * wp.transpose(v)
 
 
+@wp.kernel
+def _return_map(f: wp.array(dtype=wp.mat33), vc: wp.array(dtype=float), mu: float, lam: float, alpha: float,
+                deform: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), vc_out: wp.array(dtype=float)):
+    i = wp.tid()
+    s = mpm.return_mapping(f[i], vc[i], mu, lam, alpha, 0.0)
+    deform[i] = s.deform
+    tau[i] = s.stress
+    vc_out[i] = s.volume_correction
+
+
+def return_map(f, vc, device):
+    f = np.asarray(f, np.float32).reshape(-1, 3, 3)
+    outs = [wp.zeros(len(f), dtype=t, device=device) for t in (wp.mat33, wp.mat33, float)]
+    wp.launch(_return_map, dim=len(f), device=device,
+              inputs=[wp.array(f, dtype=wp.mat33, device=device), wp.array(np.asarray(vc, np.float32).ravel(),
+                      dtype=float, device=device), MU, LAM, ALPHA, *outs])
+    return [o.numpy() for o in outs]
+
+
 def project(eps, device, tip=0.0, mu=MU, lam=LAM, alpha=ALPHA):
     eps = np.atleast_2d(np.asarray(eps, np.float32))
     out = wp.zeros(len(eps), dtype=wp.vec3, device=device)
@@ -126,3 +145,22 @@ def test_hencky_strain_and_stress_of_a_stretched_rotation(device, rng):
     e = np.log(sig)
     expected = q @ np.diag(2 * MU * e + LAM * e.sum()) @ q.T
     np.testing.assert_allclose(tau.numpy()[0], expected, rtol=1e-3, atol=1e-2)
+
+
+def test_volume_correction_keeps_reloosened_sand_stress_free(device):
+    stretch = np.diag([1.02] * 3)
+    deform, tau, vc = return_map(stretch, [0.0], device)
+    np.testing.assert_allclose(deform[0], np.eye(3), atol=1e-6)  # separated: back to the tip
+    np.testing.assert_allclose(tau[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(vc[0], 3 * np.log(1.02), rtol=1e-5)
+    # compressing by less than it gained: still loose, no pressure
+    deform, tau, vc2 = return_map(np.diag([0.99] * 3), vc, device)
+    np.testing.assert_allclose(tau[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(vc2[0], vc[0] + 3 * np.log(0.99), rtol=1e-4)
+    # compressing further: pressure from the part beyond the regained volume only
+    deform, tau, vc3 = return_map(np.diag([0.98] * 3), vc2, device)
+    eps = (3 * np.log(0.98) + vc2[0]) / 3
+    assert eps < 0
+    np.testing.assert_allclose(np.diag(tau[0]), 2 * MU * eps + LAM * 3 * eps, rtol=1e-3)
+    np.testing.assert_allclose(deform[0], np.eye(3) * np.exp(eps), atol=1e-6)
+    np.testing.assert_allclose(vc3[0], 0.0, atol=1e-6)
