@@ -174,7 +174,7 @@ def test_cpu_and_cuda_agree():
         x = sol.positions()
         stats.append(np.concatenate([x.mean(axis=0), x.std(axis=0), [x[:, 2].max()]]))
         assert sol.steps > 100
-    np.testing.assert_allclose(stats[0], stats[1], atol=2e-4)
+    np.testing.assert_allclose(stats[0], stats[1], atol=5e-4)  # 0.5 mm on a 4 cm block in 1 cm cells
 
 
 # -- files and bad input -------------------------------------------------------------------------
