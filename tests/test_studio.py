@@ -1,0 +1,202 @@
+"""The studio: message protocol, live session (exact replay by simulate, undo, reset) and the web server."""
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+
+aiohttp = pytest.importorskip("aiohttp", reason="the studio needs aiohttp (pip install sandwarp[studio])")
+
+from sandwarp.cli.main import main  # noqa: E402
+from sandwarp.physics.particles import load_particles  # noqa: E402
+from sandwarp.physics.render import column_maps  # noqa: E402
+from sandwarp.studio.protocol import MAX_MESSAGE_BYTES, Limits, ProtocolError, parse_message  # noqa: E402
+from sandwarp.studio.scene import sand_layer  # noqa: E402
+from sandwarp.studio.server import serve  # noqa: E402
+from sandwarp.studio.session import Session  # noqa: E402
+
+LIMITS = Limits((24, 32), max_height=5.0)
+
+
+def small_sand():
+    """~1.6k particles in a 6 mm layer on a 32 × 24 px canvas of 5 mm pixels."""
+    return sand_layer((24, 32), budget=1600, canvas_width=0.16, thickness=0.006)
+
+
+def command(session, **msg):
+    session.apply(parse_message(json.dumps(msg), session.limits))
+
+
+def drag(session, tool, points, **settings):
+    command(session, op="pointer", phase="down", tool=tool, points=[points[0]], radius=3.0, **settings)
+    command(session, op="pointer", phase="move", points=points[1:])
+    command(session, op="pointer", phase="up", points=[])
+
+
+@pytest.mark.parametrize("message, reason", [
+    ("{oops", "not valid JSON"),
+    ("[1, 2]", "JSON object"),
+    (json.dumps({"op": "explode"}), "unknown op"),
+    (json.dumps({"op": "pointer", "phase": "down", "points": [[1, 1]], "tool": "laser", "radius": 2}), "tool"),
+    (json.dumps({"op": "pointer", "phase": "down", "points": [[1, 1]], "tool": "smear", "radius": -2}), "radius"),
+    (json.dumps({"op": "pointer", "phase": "down", "points": [[1, 1]], "tool": "smear", "radius": 1e9}), "radius"),
+    (json.dumps({"op": "pointer", "phase": "move", "points": [[99, 1]]}), "off the"),
+    (json.dumps({"op": "pointer", "phase": "move", "points": [[1, "a"]]}), "finite numbers"),
+    (json.dumps({"op": "pointer", "phase": "move", "points": [[1, 1]] * 600}), "at most"),
+    (json.dumps({"op": "pointer", "phase": "down", "points": [], "tool": "pour", "radius": 2}), "needs the point"),
+    (json.dumps({"op": "pointer", "phase": "move", "points": [], "path": "/etc/passwd"}), "unknown field"),
+    (json.dumps({"op": "freeze", "on": "yes", "safe_radius": 3, "speed_threshold": 0.1}), "true or false"),
+    (json.dumps({"op": "freeze", "on": True, "safe_radius": float("nan"), "speed_threshold": 0.1}), "finite"),
+    (json.dumps({"op": "save_state", "name": "../../x.npz"}), "unknown field"),
+    ("x" * (MAX_MESSAGE_BYTES + 1), "larger than"),
+    (b"\x00\x01", "binary"),
+])
+def test_malformed_messages_are_refused_with_a_reason(message, reason):
+    with pytest.raises(ProtocolError, match=reason):
+        parse_message(message, LIMITS)
+
+
+def test_valid_messages_parse():
+    down = parse_message(json.dumps({"op": "pointer", "phase": "down", "points": [[3, 4]], "tool": "pour",
+                                     "radius": 2, "rate": 10}), LIMITS)
+    assert down.settings.tool == "pour" and down.settings.rate == 10.0 and down.points == ((3.0, 4.0),)
+    assert parse_message('{"op": "undo"}', LIMITS).op == "undo"
+
+
+def test_recorded_session_replays_to_the_same_state_with_simulate(tmp_path, capsys):
+    session = Session(small_sand(), tmp_path / "studio")
+    session.run_tick()
+    drag(session, "smear", [[4, 12], [16, 12], [28, 12]], strength=1.0)
+    command(session, op="freeze", on=True, safe_radius=6, speed_threshold=0.05)
+    for _ in range(3):
+        session.run_tick()
+    drag(session, "pour", [[16, 5], [20, 6]], rate=20.0)
+    session.run_tick()
+    command(session, op="freeze", on=False, safe_radius=6, speed_threshold=0.05)
+    drag(session, "wipe", [[16, 2], [16, 20]])
+    for _ in range(3):
+        session.run_tick()
+    kinds = [type(a).__name__ for a in session.actions]
+    assert {"Smear", "Pour", "Freeze"} <= set(kinds) and session.solver.n_active > session.start_particles.count
+    command(session, op="export_edits")
+    live = session.solver.to_particles()
+    record = json.loads((tmp_path / "studio" / "studio.json").read_text())
+    assert record["seconds"] == session.time
+    capsys.readouterr()
+    main(["simulate", str(tmp_path / "studio" / "start.npz"), "--edits", str(tmp_path / "studio" / "edits.json"),
+          "--seconds", repr(record["seconds"]), "--device", "cpu", "-o", str(tmp_path / "replay")])
+    replay = load_particles(tmp_path / "replay" / "final.npz")
+    assert replay.count == live.count
+    np.testing.assert_array_equal(replay.positions, live.positions)
+    np.testing.assert_array_equal(replay.velocities, live.velocities)
+    # the smear and the wipe really moved sand: a trough along the smear's row
+    dom = live.domain
+    before, _ = column_maps(session.start_particles.positions, session.start_particles.volumes,
+                            session.start_particles.color, dom.image_size, dom.world_per_pixel)
+    after, _ = column_maps(live.positions, live.volumes, live.color, dom.image_size, dom.world_per_pixel)
+    assert after[11:13, 8:14].mean() < 0.5 * before[11:13, 8:14].mean()
+
+
+def test_undo_goes_back_exactly_and_reset_to_the_start(tmp_path):
+    session = Session(small_sand(), tmp_path / "studio")
+    drag(session, "smear", [[4, 12], [20, 12]], strength=1.0)
+    session.run_tick()
+    session.run_tick()
+    before = session.solver.to_particles()
+    t_before, n_actions = session.time, len(session.actions)
+    drag(session, "pour", [[10, 6], [14, 6]], rate=30.0)
+    session.run_tick()
+    session.run_tick()
+    assert session.time > t_before and session.solver.n_active > before.count
+    command(session, op="undo")
+    assert session.time == t_before and len(session.actions) == n_actions
+    np.testing.assert_array_equal(session.solver.to_particles().positions, before.positions)
+    command(session, op="reset")
+    assert session.time == 0.0 and session.actions == []
+    np.testing.assert_array_equal(session.solver.positions(), session.start_particles.positions)
+    command(session, op="undo")  # nothing left to undo: a notice, no error
+    command(session, op="save_state")
+    assert load_particles(session.files["state_001.npz"]).count == session.start_particles.count
+
+
+async def _studio_server(session, body):
+    """Run ``body(port)`` against a live server on a free port, then stop it."""
+    stop, ready = asyncio.Event(), asyncio.get_running_loop().create_future()
+    task = asyncio.create_task(serve(session, "127.0.0.1", 0, ready=lambda url, port: ready.set_result(port),
+                                     stop=stop))
+    try:
+        port = await asyncio.wait_for(ready, 60)
+        await body(port)
+    finally:
+        stop.set()
+        await task
+
+
+async def _receive_until(ws, predicate, timeout=60.0):
+    """Messages until one satisfies ``predicate`` (JSON dicts; frames as bytes)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while True:
+        msg = await ws.receive(timeout=max(end - loop.time(), 0.01))
+        item = msg.data if msg.type == aiohttp.WSMsgType.BINARY else json.loads(msg.data)
+        if predicate(item):
+            return item
+
+
+def _is(kind):
+    return lambda m: isinstance(m, dict) and m["type"] == kind
+
+
+def test_server_refuses_foreign_origins_and_hosts_and_survives_bad_messages(tmp_path):
+    session = Session(small_sand(), tmp_path / "studio")
+
+    async def body(port):
+        base = f"http://127.0.0.1:{port}"
+        async with aiohttp.ClientSession() as http:
+            page = await http.get(base + "/")
+            assert page.status == 200 and "studio.js" in await page.text()
+            assert (await http.get(base + "/", headers={"Host": f"evil.example:{port}"})).status == 403
+            assert (await http.get(base + "/files/start.npz")).status == 200
+            for name in ("..%2Fstart.npz", "edits.json", "%2Fetc%2Fpasswd"):
+                assert (await http.get(f"{base}/files/{name}")).status == 404
+            for origin in ("http://evil.example", f"http://127.0.0.1:{port + 1}", None):
+                with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                    await http.ws_connect(base + "/ws", origin=origin)
+                assert refused.value.status == 403
+            async with http.ws_connect(base + "/ws", origin=base) as ws:
+                hello = await _receive_until(ws, _is("hello"))
+                assert hello["image_size"] == [24, 32]
+                for bad in ("{", json.dumps({"op": "pointer", "phase": "down", "points": [[1, 1]], "tool": "x",
+                                             "radius": 1}), "y" * (2 * MAX_MESSAGE_BYTES)):
+                    await ws.send_str(bad)
+                    assert (await _receive_until(ws, _is("error")))["message"]
+                t0 = (await _receive_until(ws, _is("status")))["time"]
+                assert isinstance(await _receive_until(ws, lambda m: isinstance(m, bytes)), bytes)
+                later = await _receive_until(ws, lambda m: _is("status")(m) and m["time"] > t0)
+                assert later["playing"]  # the session went on
+                await ws.send_str(json.dumps({"op": "export_edits"}))
+                offer = await _receive_until(ws, _is("file"))
+                assert offer["url"] == "/files/edits.json" and "--seconds" in offer["replay"]
+                edits = await http.get(base + offer["url"])
+                assert edits.status == 200 and json.loads(await edits.read())["format"] == "sandwarp.edits/1"
+            async with http.ws_connect(base + "/ws", origin=base) as ws:  # a message past the hard limit
+                await ws.send_str("z" * (5 * MAX_MESSAGE_BYTES))
+                ends = (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.CLOSING)
+                while (await ws.receive(timeout=30)).type not in ends:
+                    pass
+                assert ws.closed
+            async with http.ws_connect(base + "/ws", origin=base) as ws:  # ... closes only that connection
+                assert (await _receive_until(ws, _is("hello")))["type"] == "hello"
+
+    asyncio.run(_studio_server(session, body))
+
+
+def test_studio_cli_refuses_bad_input_with_one_error_line(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, format=np.array("something.else/1"))
+    for args in (["studio", str(tmp_path / "missing.png")], ["studio", str(bad)]):
+        with pytest.raises(SystemExit) as exc:
+            main(args + ["--device", "cpu", "--out", str(tmp_path / "out")])
+        assert exc.value.code == 1
+        assert capsys.readouterr().err.strip().splitlines()[-1].startswith("Error: ")
