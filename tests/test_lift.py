@@ -48,7 +48,7 @@ def test_lifted_render_looks_like_the_2d_render():
     particles = lift_strokes(strokes, budget=40_000, seed=1)
     reference = render_strokes(strokes)
     lifted = render_top(particles)
-    assert psnr(lifted, reference) > 30.0
+    assert psnr(lifted, reference) > 33.0
     # and it is the strokes, not any picture: another set of strokes is far off
     assert psnr(render_top(lift_strokes(make_strokes(seed=5), budget=20_000)), reference) < 20.0
 

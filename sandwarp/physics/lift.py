@@ -14,19 +14,21 @@ each column cell (side = particle spacing) filled at rest density, so the sand s
 without overlaps.
 
 Colour: the extinction κ (1/m, per channel, stored per particle in ``color``) is calibrated so
-the Beer–Lambert render b·exp(−κ D) of the expected column reproduces the 2D subtractive render
-max(b − c·S, 0): a particle at x gets κ(x) = τ(x) / D(x) with τ(x) = −ln(max(b − c·S(x), ε·b)/b)
-the optical depth the 2D render asks for there (ε = 1/512, half an 8-bit level, where the 2D
-render saturates to black).  The two agree to first order anyway (κ → c/(b h) · α/ρ for thin
-sand); the per-particle calibration also removes the exp-versus-linear difference of thick sand,
-so the lifted sand before any step looks like the 2D picture.  The darkness then travels with
-the sand when it is smeared or piled.
+the Beer–Lambert render b·exp(−τ) of the particles, τ(x) = Σ_p κ_p V_p W(x − x_p) / w² with the
+renderer's footprint W, reproduces the 2D subtractive render max(b − c·S, 0), i.e. the optical
+depth τ*(x) = −ln(max(b − c·S(x), ε·b)/b) (ε = 1/512, half an 8-bit level, where the 2D render
+saturates to black).  A particle at x first gets κ = τ*(x) / D(x), D the particles' own column
+(so the sampling noise of D cancels), then ``CALIBRATION_STEPS`` multiplicative corrections
+κ ← κ · τ*(x_p) / τ(x_p), each factor and the total change kept within ``CALIBRATION_RANGE``.
+The two renders agree to first order anyway (κ → c/(b h) · α/ρ for thin sand); the calibration
+also removes the exp-versus-linear difference of thick sand and most of the sampling noise, so
+the lifted sand before any step looks like the 2D picture.  The darkness then travels with the
+sand when it is smeared or piled.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -34,12 +36,15 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.render import render_density, render_strokes
+from sandwarp.physics.render import column_maps, footprint_sigma
+from sandwarp.render import render_strokes
 from sandwarp.strokes import Strokes
 
 CUTOFF_Q = float(SPLAT_CUTOFF_Q)  # the kernels' support, in squared Mahalanobis radius
 _FLOOR = math.exp(-0.5 * CUTOFF_Q)
 _G2 = 1.32471795724474602596  # plastic number g (g³ = g + 1): the R2 sequence steps by (1/g, 1/g²)
+CALIBRATION_STEPS = 3  # multiplicative refinements of the extinction
+CALIBRATION_RANGE = (1.0 / 3.0, 3.0)  # bounds on each refinement factor and on the total change
 SATURATION = 1.0 / 512.0  # where the 2D render is black, aim for half an 8-bit level
 R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
 
@@ -105,13 +110,27 @@ def _bilinear(image: np.ndarray, xy_px: np.ndarray) -> np.ndarray:
             + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1]))
 
 
-def calibrated_extinction(strokes: Strokes, column: np.ndarray, xy_px: np.ndarray, device: str = "cpu") -> np.ndarray:
-    """(M, 3) κ (1/m) of particles at ``xy_px`` so b·exp(−κ D) equals the 2D render; ``column`` D (H, W) m."""
+def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.ndarray, world_per_pixel: float,
+                          device: str = "cpu", sigma: float | None = None) -> np.ndarray:
+    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) so their Beer–Lambert render matches the 2D render."""
     target = render_strokes(strokes, device).astype(np.float64)
     b = strokes.background.astype(np.float64).reshape(1, 1, 3)
     tau = -np.log(np.maximum(target, SATURATION * b) / np.maximum(b, 1e-12))
-    d = np.maximum(_bilinear(column.astype(np.float64), xy_px), 1e-12)
-    return np.stack([_bilinear(tau[..., ch], xy_px) / d for ch in range(3)], axis=1)
+    size = (strokes.height, strokes.width)
+    if sigma is None:
+        sigma = footprint_sigma(positions, size, world_per_pixel)
+    xy_px = positions[:, :2].astype(np.float64) / world_per_pixel
+    wanted = np.stack([_bilinear(tau[..., ch], xy_px) for ch in range(3)], axis=1)
+    column, _ = column_maps(positions, volumes, np.zeros((len(volumes), 3)), size, world_per_pixel, device, sigma)
+    first = wanted / np.maximum(_bilinear(column.astype(np.float64), xy_px), 1e-12)[:, None]
+    kappa = first
+    lo, hi = CALIBRATION_RANGE
+    for _ in range(CALIBRATION_STEPS):
+        _, depth = column_maps(positions, volumes, kappa, size, world_per_pixel, device, sigma)
+        got = np.stack([_bilinear(depth[..., ch].astype(np.float64), xy_px) for ch in range(3)], axis=1)
+        factor = np.where(got > 1e-9, wanted / np.maximum(got, 1e-9), 1.0)
+        kappa = np.clip(kappa * np.clip(factor, lo, hi), first * lo, first * hi)
+    return kappa
 
 
 def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_width: float = 0.3,
@@ -175,9 +194,8 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     dx = 2.0 * spacing
     domain = Domain.around_canvas((strokes.height, strokes.width), wpp, dx, max(height, 3.0 * float(z.max())))
     domain.validate()
-    column = thickness * render_density(replace(strokes, opacity=rho.astype(np.float32)), device)
-    kappa = calibrated_extinction(strokes, column, xy_px, device)
     positions = np.column_stack([xy, z]).astype(np.float32)
+    kappa = calibrated_extinction(strokes, positions, volumes, wpp, device)
     particles = Particles(
         positions=positions, velocities=np.zeros((m, 3), np.float32), volumes=volumes.astype(np.float32),
         stroke=stroke_of[kernel].astype(np.int32), gaussian=kernel.astype(np.int32),
