@@ -120,6 +120,31 @@ def test_undo_goes_back_exactly_and_reset_to_the_start(tmp_path):
     assert load_particles(session.files["state_001.npz"]).count == session.start_particles.count
 
 
+def test_session_video_and_drawing_process(tmp_path):
+    import imageio.v3 as iio
+
+    from sandwarp.physics.lift import lift_strokes
+    from test_lift import make_strokes
+
+    strokes = make_strokes(h=24, w=32, n=4, k=4)
+    session = Session(lift_strokes(strokes, budget=1200), tmp_path / "studio", strokes=strokes)
+    sent = []
+    session.listeners.append((sent.append, lambda m: sent.append(m)))
+    for _ in range(4):
+        session.run_tick()
+    command(session, op="export_video")
+    video = iio.imread(session.files["session.mp4"])
+    assert video.shape[0] == 5 and video.shape[1:3] == (24, 32)  # t = 0 and four ticks
+    command(session, op="process")
+    assert not session.playing
+    n_frames = sum(isinstance(m, bytes) for m in sent)
+    for _ in range(3):
+        session.step()
+    assert sum(isinstance(m, bytes) for m in sent) >= n_frames + 3  # the process streams its own frames
+    command(session, op="pause")  # stops the drawing process
+    assert any(isinstance(m, dict) and m.get("message") == "drawing process stopped" for m in sent)
+
+
 async def _studio_server(session, body):
     """Run ``body(port)`` against a live server on a free port, then stop it."""
     stop, ready = asyncio.Event(), asyncio.get_running_loop().create_future()
@@ -190,6 +215,34 @@ def test_server_refuses_foreign_origins_and_hosts_and_survives_bad_messages(tmp_
                 assert (await _receive_until(ws, _is("hello")))["type"] == "hello"
 
     asyncio.run(_studio_server(session, body))
+
+
+def test_studio_cli_serves_particles_and_stops_on_ctrl_c(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    from sandwarp.physics.particles import save_particles
+
+    save_particles(tmp_path / "particles.npz", small_sand())
+    proc = subprocess.Popen([sys.executable, "-m", "sandwarp", "studio", str(tmp_path / "particles.npz"),
+                             "--port", "0", "--device", "cpu", "--out", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = None
+        for line in proc.stdout:
+            if "open http" in line:
+                url = line.split("open ")[1].split()[0]
+                break
+        assert url is not None and url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert b"sandwarp studio" in page.read()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 0
+    finally:
+        proc.kill()
+    assert (tmp_path / "out" / "start.npz").is_file()
 
 
 def test_studio_cli_refuses_bad_input_with_one_error_line(tmp_path, capsys):

@@ -71,10 +71,14 @@ class _Hub:
 
     def on_frame(self, frame: bytes) -> None:
         self.last_frame = frame
-        self.loop.call_soon_threadsafe(self._each, "push_frame", frame)
+        self._post("push_frame", frame)
 
     def on_message(self, message: dict) -> None:
-        self.loop.call_soon_threadsafe(self._each, "push_message", message)
+        self._post("push_message", message)
+
+    def _post(self, method: str, item) -> None:
+        if not self.loop.is_closed():
+            self.loop.call_soon_threadsafe(self._each, method, item)
 
     def _each(self, method: str, item) -> None:
         for client in list(self.clients):
@@ -186,6 +190,8 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
             await client.ws.close()
 
     async def stopped(app: web.Application) -> None:
+        hub = app[STATE]["hub"]
+        session.listeners.remove((hub.on_frame, hub.on_message))
         await asyncio.get_running_loop().run_in_executor(None, session.stop)
 
     app.router.add_get("/", page)

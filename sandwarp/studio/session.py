@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import queue
 import threading
@@ -51,6 +52,7 @@ from sandwarp.studio.scene import pour_height_px, sand_depth_px
 STUDIO_FORMAT = "sandwarp.studio/1"
 OPEN_FREEZE = 1.0e6  # s: duration of a freeze still switched on (cut to its real length when recorded)
 MAX_VIDEO_FRAMES = 30 * 60 * 10  # tick frames kept for the session video (10 min at 30 fps)
+log = logging.getLogger("sandwarp.studio")
 
 
 class LiveEdits(_Edits):
@@ -348,11 +350,12 @@ class Session:
         self._process = physical_process_frames(self.strokes, frames=90, device=self.device,
                                                 budget=max(self.start_particles.count, 1), progress=False)
         self._notice("playing the drawing process (the session is paused)")
+        self._status()
 
-    def _end_process(self) -> None:
+    def _end_process(self, finished: bool = False) -> None:
         self._process.close()
         self._process = None
-        self._notice("drawing process stopped")
+        self._notice("drawing process finished" if finished else "drawing process stopped")
         self._publish_frame(force=True)
 
     # -- the record -----------------------------------------------------------------------
@@ -458,11 +461,11 @@ class Session:
     def _send_frame(self, jpeg: bytes) -> None:
         self._frame_times.append(time.perf_counter())
         for on_frame, _ in list(self.listeners):
-            on_frame(jpeg)
+            _quietly(on_frame, jpeg)
 
     def _emit(self, message: dict) -> None:
         for _, on_message in list(self.listeners):
-            on_message(message)
+            _quietly(on_message, message)
 
     def _notice(self, text: str) -> None:
         self._emit({"type": "notice", "message": text})
@@ -538,9 +541,7 @@ class Session:
             if self._process is not None:
                 frame = next(self._process, None)
                 if frame is None:
-                    self._process = None
-                    self._notice("drawing process finished")
-                    self._publish_frame(force=True)
+                    self._end_process(finished=True)
                 else:
                     self._send_frame(encode(frame))
                 return
@@ -557,7 +558,14 @@ class Session:
 
     def _loop(self) -> None:
         while not self._stopping.is_set():
-            self.step()
+            try:
+                self.step()
+            except Exception as exc:  # a bug must not end the studio: report, pause, go on
+                log.exception("studio: session step failed")
+                self.playing = False
+                if self._process is not None:
+                    self._process = None
+                self._emit({"type": "error", "message": f"internal error ({type(exc).__name__}: {exc}); paused"})
 
     def stop(self) -> None:
         self._stopping.set()
@@ -566,6 +574,14 @@ class Session:
             self._thread.join(timeout=30)
         if self._process is not None:
             self._process.close()
+
+
+def _quietly(fn, *args) -> None:
+    """Call a listener; its failure (e.g. a server shutting down) never stops the session."""
+    try:
+        fn(*args)
+    except Exception:
+        log.exception("studio: listener failed")
 
 
 def _between(times: list[float], lo: float, hi: float) -> list[float]:
