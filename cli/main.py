@@ -24,10 +24,11 @@ def _register() -> None:
     from sandwarp.cli.fit import fit
     from sandwarp.cli.physics import lift, simulate
     from sandwarp.cli.plan import plan
+    from sandwarp.cli.run import run
     from sandwarp.cli.studio import studio
     from sandwarp.cli.video import render_video
 
-    for command in (fit, evaluate, plan, render_video, lift, simulate, studio):
+    for command in (run, plan, fit, render_video, lift, simulate, evaluate, studio):
         app.add_command(command)
 
 

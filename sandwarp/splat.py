@@ -30,6 +30,8 @@ class PairCapacity:
     (``check_now``, e.g. after a topology change), to keep host synchronisation out of the
     iterations; ``late_growths`` counts periodic checks that found the list too small (the
     calls since the previous check may have dropped pairs; the checked call itself is redone).
+    While ``capturing`` (a CUDA graph), nothing is read: the owner ``poll``s between replays.
+    ``last_total`` is the device count of the latest binning.
     """
 
     capacity: int = 1 << 16
@@ -38,12 +40,20 @@ class PairCapacity:
     calls: int = 0
     late_growths: int = 0
     force_check: bool = field(default=False, repr=False)
+    capturing: bool = field(default=False, repr=False)
+    last_total: torch.Tensor | None = field(default=None, repr=False)
 
     def check_now(self) -> None:
         self.force_check = True
 
     def wants_check(self, device: torch.device) -> bool:
+        if self.capturing:
+            return False
         return device.type == "cpu" or self.force_check or self.calls % self.check_every == 0
+
+    def poll(self, device: torch.device) -> bool:
+        """Read the latest binning's count (a host sync); grow and return True if it overflowed."""
+        return self.grow_for(int(self.last_total.item()), device)
 
     def grow_for(self, needed: int, device: torch.device) -> bool:
         """Record ``needed`` pairs; return True if the list was too small (and grow it)."""
@@ -106,6 +116,7 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
             wp.launch(K.bin_emit, dim=n_points,
                       inputs=geometry + [warp_view(conics, wp.vec3), warp_view(alphas)] + grid + [warp_view(starts)],
                       outputs=[warp_view(cursor), warp_view(pair_kernel), warp_view(pair_tile)])
+        capacity.last_total = total
         check = capacity.wants_check(device)
         capacity.calls += 1
         if not check or not capacity.grow_for(int(total.item()), device):

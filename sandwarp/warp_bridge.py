@@ -38,12 +38,23 @@ def warp_view(t: torch.Tensor, dtype=None) -> wp.array:
     return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False)
 
 
+_warp_streams: dict[int, wp.Stream] = {}
+
+
+def warp_stream(stream: torch.cuda.Stream) -> wp.Stream:
+    """The Warp stream of a torch CUDA stream (one wrapper per CUDA stream, reused)."""
+    key = stream.cuda_stream
+    if key not in _warp_streams:
+        _warp_streams[key] = wp.stream_from_torch(stream)
+    return _warp_streams[key]
+
+
 @contextlib.contextmanager
 def launch_scope(device: torch.device):
     """Run Warp launches on ``device`` and, on CUDA, on torch's current stream (no extra sync)."""
     init_warp()
     if device.type == "cuda":
-        stream = wp.stream_from_torch(torch.cuda.current_stream(device))
+        stream = warp_stream(torch.cuda.current_stream(device))
         with wp.ScopedDevice(wp.device_from_torch(device)), wp.ScopedStream(stream, sync_enter=False):
             yield
     else:

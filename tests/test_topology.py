@@ -1,12 +1,9 @@
 """Topology operations: each one's effect, and optimiser moments following their parameters."""
 
 import numpy as np
-import torch
-from pytorch_optimizer import Adan
 
 from sandwarp.fit.config import TopologyConfig
-from sandwarp.fit.topology import (HostStrokes, apply_topology, merge_points, merge_strokes, prune,
-                                   remap_optimizer_state, split_strokes)
+from sandwarp.fit.topology import HostStrokes, apply_topology, merge_points, merge_strokes, prune, split_strokes
 
 
 def strokes_from(curves, scale=2.0, opacity=0.5):
@@ -58,19 +55,6 @@ def test_merge_joins_aligned_endpoints_and_respects_attributes():
     # perpendicular continuation: no merge
     s3 = strokes_from([a, line(6, 0, 0, 1, 5)])
     assert merge_strokes(s3, cfg)[3] == 0
-
-
-def test_optimizer_moments_follow_rows():
-    old = torch.nn.Parameter(torch.arange(8.0).view(4, 2))
-    opt = Adan([{"params": [old], "name": "x"}], lr=0.1)
-    old.grad = torch.arange(8.0).view(4, 2) + 1
-    opt.step()
-    before = {k: v.clone() for k, v in opt.state[old].items()}
-    new = torch.nn.Parameter(old.detach()[[3, 1]].clone())
-    remap_optimizer_state(opt, old, new, np.array([3, 1]))
-    assert opt.param_groups[0]["params"][0] is new
-    for k, v in before.items():
-        assert torch.equal(opt.state[new][k], v[[3, 1]])
 
 
 def test_full_pass_composes_source_maps():

@@ -155,6 +155,8 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
                     "topology_s": fitter.stats.seconds_topology},
         "topology": {**vars(fitter.stats.topology), "passes": fitter.stats.topology_passes},
         "binning": {"pair_capacity": fitter.capacity.capacity, "late_growths": fitter.capacity.late_growths},
+        "cuda_graph": {"enabled": config.cuda_graph and fitter.device.type == "cuda",
+                       "captures": fitter.stats.cuda_graph_captures, "error": fitter.stats.cuda_graph_error},
     }
     strokes = fitter_strokes(fitter, meta={"source": str(image_path), "config": config.to_dict(),
                                            "metrics": quality, "planned": plan is not None})

@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
-from pytorch_optimizer import Adan
 
+from sandwarp.fit.adan import Adan, AdanConfig
 from sandwarp.fit.config import FitConfig, TopologyConfig
+from sandwarp.fit.graph import StepGraph
 from sandwarp.fit.init import SeedRegion, init_strokes
 from sandwarp.fit.losses import background_loss, geometry_loss, reconstruction_loss
 from sandwarp.fit.params import StrokeParams
-from sandwarp.fit.topology import HostStrokes, TopologyReport, apply_topology, remap_optimizer_state
+from sandwarp.fit.topology import HostStrokes, TopologyReport, apply_topology
 from sandwarp.splat import PairCapacity, composite, composite_additive, point_strokes, splat_density
 
 REFERENCE_SIZE = 512  # pixel thresholds and radii of the config refer to a fit of this long side
@@ -32,6 +34,8 @@ class FitStats:
     iterations_done: int = 0
     topology: TopologyReport = field(default_factory=TopologyReport)
     topology_passes: int = 0
+    cuda_graph_captures: int = 0
+    cuda_graph_error: str | None = None
 
 
 class Fitter:
@@ -59,16 +63,22 @@ class Fitter:
         self.stats = FitStats()
         rng = np.random.default_rng(config.seed)
         init = init_strokes(config, self.height, self.width, rng, regions)
+        if self.device.type == "cpu":
+            # Warp's CPU backend is single-threaded and the tensors are small: torch's thread pool
+            # spinning beside it cost 5x per iteration on a busy 2-core machine (56 vs 312 ms)
+            torch.set_num_threads(1)
+        self._graph: StepGraph | None = None
         self._set_params(StrokeParams.create(**init, unit_px=max(self.height, self.width), device=device))
-        self.optimizer = Adan([{"params": [t], "name": name, "lr": config.lr * getattr(config, LR_MULTIPLIERS[name])}
-                               for name, t in self.params.leaves().items()], lr=config.lr)
-        step = max(1, int(config.lr_step_fraction * config.iterations))
-        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size=step, gamma=config.lr_gamma)
+        step_size = max(1, int(config.lr_step_fraction * config.iterations))
+        self.optimizer = Adan(self.params.leaves(),
+                              {name: config.lr * getattr(config, attr) for name, attr in LR_MULTIPLIERS.items()},
+                              AdanConfig(gamma=config.lr_gamma, step_size=step_size))
 
     def _set_params(self, params: StrokeParams) -> None:
         self.params = params
         self.background_mask = torch.as_tensor(params.background, dtype=torch.float32, device=self.device)
         self.capacity.check_now()
+        self._graph = None  # shapes changed: capture again
 
     # -- rendering and loss -------------------------------------------------------------------
     def render(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -93,20 +103,50 @@ class Fitter:
         return total, rec
 
     # -- optimisation -------------------------------------------------------------------------
-    def step(self) -> torch.Tensor:
-        """One iteration (forward, backward, Adan step, StepLR); returns the reconstruction loss (device)."""
-        t0 = time.perf_counter()
-        self.optimizer.zero_grad(set_to_none=True)
+    def _iterate(self) -> torch.Tensor:
+        """Forward, backward, Adan + StepLR, angle wrap: the body of one iteration (capturable)."""
+        leaves = self.params.leaves()
+        for t in leaves.values():
+            t.grad = None
         total, rec = self.loss()
         total.backward()
-        self.optimizer.step()
-        self.scheduler.step()
+        self.optimizer.step(leaves)
         with torch.no_grad():  # keep angles in (−π, π] so float32 keeps its precision
             self.params.angles.copy_(torch.remainder(self.params.angles + math.pi, 2 * math.pi) - math.pi)
+        return rec.detach()
+
+    def step(self) -> torch.Tensor:
+        """One iteration; returns the reconstruction loss (a device scalar, valid until the next step).
+
+        On CUDA (with ``config.cuda_graph``) the iteration is captured once per stroke topology
+        in a CUDA graph and replayed; the pair list's size is polled every
+        ``capacity.check_every`` iterations, between replays.
+        """
+        t0 = time.perf_counter()
+        if self.device.type == "cuda" and self.config.cuda_graph and self.stats.cuda_graph_error is None:
+            rec = self._graph_step()
+        else:
+            rec = self._iterate()
         self.iteration += 1
         self.stats.iterations_done += 1
         self.stats.seconds_optimising += time.perf_counter() - t0
-        return rec.detach()
+        return rec
+
+    def _graph_step(self) -> torch.Tensor:
+        if self._graph is None:
+            rec = self._iterate()  # eager: loads modules, sizes the pair list, allocates state
+            self.capacity.grow_for(int(self.capacity.last_total.item()), self.device)
+            try:
+                self._graph = StepGraph.capture(self._iterate, self.capacity, self.device)
+                self.stats.cuda_graph_captures += 1
+            except RuntimeError as exc:  # keep fitting, eagerly, and say why in fit.json
+                self.stats.cuda_graph_error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                warnings.warn(f"CUDA graph capture failed, fitting without it: {self.stats.cuda_graph_error}")
+            return rec
+        rec = self._graph.replay()
+        if self.iteration % self.capacity.check_every == 0 and self.capacity.poll(self.device):
+            self._graph = None  # the pair list grew: capture again at the next step
+        return rec
 
     def topology_due(self) -> bool:
         cfg = self.config.topology
@@ -130,9 +170,8 @@ class Fitter:
         old = self.params.leaves()
         new = StrokeParams.create(s.means, s.angles, s.scales, s.opacity, s.offsets, s.background,
                                   s.region, s.curve, self.params.unit_px, str(self.device))
-        for name, tensor in new.leaves().items():
-            rows = point_src if name in ("means", "angles") else stroke_src
-            remap_optimizer_state(self.optimizer, old[name], tensor, rows)
+        for name in old:
+            self.optimizer.remap(name, point_src if name in ("means", "angles") else stroke_src)
         self._set_params(new)
         self.stats.topology.add(report)
         self.stats.topology_passes += 1
@@ -147,8 +186,7 @@ class Fitter:
                 "offsets": p.offsets.cpu(), "background": p.background, "region": p.region,
                 "curve": p.curve,
                 "unit_px": p.unit_px,
-                "optimizer": _optimizer_state_by_name(self.optimizer),
-                "scheduler": self.scheduler.state_dict(), "capacity": self.capacity.capacity}
+                "optimizer": self.optimizer.state_dict(), "capacity": self.capacity.capacity}
 
     def load_state_dict(self, state: dict) -> None:
         leaves = state["leaves"]
@@ -158,14 +196,7 @@ class Fitter:
                               background=np.asarray(state["background"]), region=np.asarray(state["region"]),
                               curve=np.asarray(state["curve"]),
                               unit_px=float(state["unit_px"]))
-        old = self.params.leaves()
-        for name, tensor in params.leaves().items():
-            self.optimizer.state.pop(old[name], None)
-            for group in self.optimizer.param_groups:
-                if group["name"] == name:
-                    group["params"] = [tensor]
-        _load_optimizer_state_by_name(self.optimizer, state["optimizer"], self.device)
-        self.scheduler.load_state_dict(state["scheduler"])
+        self.optimizer.load_state_dict(state["optimizer"])
         self.capacity.capacity = int(state["capacity"])
         self.iteration = int(state["iteration"])
         self._set_params(params)
@@ -176,21 +207,3 @@ def scaled_topology(cfg: TopologyConfig, px_scale: float) -> TopologyConfig:
     return replace(cfg, point_merge_px=cfg.point_merge_px * px_scale,
                    merge_endpoint_px=cfg.merge_endpoint_px * px_scale,
                    prune_radius_px=cfg.prune_radius_px * px_scale)
-
-
-def _optimizer_state_by_name(optimizer: torch.optim.Optimizer) -> dict:
-    out = {}
-    for group in optimizer.param_groups:
-        (p,) = group["params"]
-        out[group["name"]] = {"group": {k: v for k, v in group.items() if k != "params"},
-                              "state": {k: (v.detach().cpu() if torch.is_tensor(v) else v)
-                                        for k, v in optimizer.state.get(p, {}).items()}}
-    return out
-
-
-def _load_optimizer_state_by_name(optimizer: torch.optim.Optimizer, saved: dict, device) -> None:
-    for group in optimizer.param_groups:
-        (p,) = group["params"]
-        entry = saved[group["name"]]
-        group.update(entry["group"])
-        optimizer.state[p] = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in entry["state"].items()}

@@ -2,7 +2,7 @@
 
 Each operation works on host arrays and also returns, for every new point and stroke, the
 row it came from (``point_src``, ``stroke_src``), so the optimiser's moments follow the
-parameters they belong to (``remap_optimizer_state``).
+parameters they belong to (``Adan.remap``).
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
 from sandwarp.fit.config import TopologyConfig
@@ -202,16 +201,3 @@ def apply_topology(s: HostStrokes, cfg: TopologyConfig, late: bool):
         s, ps, ss, report.strokes_merged = merge_strokes(s, cfg)
         point_src, stroke_src = point_src[ps], stroke_src[ss]
     return s, point_src, stroke_src, report
-
-
-def remap_optimizer_state(optimizer: torch.optim.Optimizer, old: torch.Tensor, new: torch.Tensor,
-                          rows: np.ndarray) -> None:
-    """Move ``old``'s per-element state onto ``new``, row r of new taking row ``rows[r]`` of old."""
-    state = optimizer.state.pop(old, None)
-    for group in optimizer.param_groups:
-        group["params"] = [new if p is old else p for p in group["params"]]
-    if state is None:
-        return
-    index = torch.as_tensor(rows, dtype=torch.long, device=new.device)
-    optimizer.state[new] = {k: (v[index].clone() if torch.is_tensor(v) and v.shape == old.shape else v)
-                            for k, v in state.items()}
