@@ -75,7 +75,7 @@ def _starting_sand(source: Path | None, out_dir: Path, device: str, budget: int,
 @click.option("--iterations", type=click.IntRange(1, 1_000_000), default=None, help="Fit iterations for an IMAGE.")
 def studio(source, host, port, allow_hosts, device, out_dir, budget, view, preset, size, iterations):
     """Play with the sand in a local web page: smear, pour, wipe, freeze, undo, record edits.json."""
-    from sandwarp.studio.server import LOCAL_HOSTS, serve
+    from sandwarp.studio.server import LOCAL_HOSTS, allowed_hosts, serve
     from sandwarp.studio.session import Session
 
     try:
@@ -90,8 +90,10 @@ def studio(source, host, port, allow_hosts, device, out_dir, budget, view, prese
     view_size = None if view is None else (max(1, round(view * h / max(h, w))), max(1, round(view * w / max(h, w))))
     session = Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes)
     if host not in LOCAL_HOSTS:
-        click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine "
-                    f"on port {port} can use it and download its files.", fg="red", bold=True, err=True)
+        names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
+        click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine on "
+                    f"port {port} as one of {names} can use it and download its files.", fg="red", bold=True,
+                    err=True)
 
     def ready(url: str, bound: int) -> None:
         click.echo(f"studio: {particles.count} particles, session folder {out_dir}")

@@ -16,7 +16,7 @@ from sandwarp.studio.scene import sand_layer  # noqa: E402
 from sandwarp.studio.server import serve  # noqa: E402
 from sandwarp.studio.session import Session  # noqa: E402
 
-LIMITS = Limits((24, 32), max_height=5.0)
+LIMITS = Limits((24, 32))
 
 
 def small_sand():

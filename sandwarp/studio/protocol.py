@@ -33,10 +33,9 @@ class ProtocolError(ValueError):
 
 @dataclass(frozen=True)
 class Limits:
-    """What a message may ask for on this canvas: ``image_size`` (H, W) px, pour ``max_height`` px."""
+    """What a message may ask for on a canvas of ``image_size`` (H, W) px."""
 
     image_size: tuple[int, int]
-    max_height: float
     max_rate: float = 500.0  # g/s
     max_speed_threshold: float = 10.0  # m/s
 

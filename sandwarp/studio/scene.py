@@ -37,7 +37,7 @@ def sand_layer(image_size: tuple[int, int] = (128, 128), budget: int = 20_000, c
     spacing = (float(np.prod(size)) / budget) ** (1.0 / 3.0)
     counts = np.maximum(1, np.floor(size / spacing + 0.5)).astype(int)
     step = size / counts
-    axes = [(np.arange(n) + 0.5) * s for n, s in zip(counts, step)]
+    axes = [(np.arange(n) + 0.5) * s for n, s in zip(counts, step, strict=True)]
     x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     rng = np.random.default_rng(seed)
     x[:, :2] += rng.uniform(-0.25, 0.25, (len(x), 2)) * step[:2]

@@ -38,7 +38,7 @@ import numpy as np
 from sandwarp.atomic import write_text
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.edits import EDITS_FORMAT, Action, Freeze, Pour, Smear, parse_edits
+from sandwarp.physics.edits import EDITS_FORMAT, Action, Pour, parse_edits
 from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import footprint_sigma
 from sandwarp.physics.simulate import _Edits, _unit_volume
@@ -89,6 +89,7 @@ class _Gesture:
     last: tuple[float, float]
     pending: deque
     released: bool = False
+    acted: bool = False  # has made an action (a tap still makes one)
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ class Session:
         self.pour_height = pour_height_px(particles)
         self.smear_depth = sand_depth_px(particles)
         self.wipe_depth = float(dom.interior()[1][2] / dom.world_per_pixel)
-        self.limits = Limits(self.image_size, max_height=self.pour_height)
+        self.limits = Limits(self.image_size)
         if config is None:
             config = SimConfig(substeps_per_launch=1 if device == "cpu" else SimConfig().substeps_per_launch)
         self.config = config
@@ -164,20 +165,22 @@ class Session:
         self.renderer = FrameRenderer(self.solver, self.view_size, sigma)
         self.files: dict[str, Path] = {}
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        for stale in ("edits.json", "studio.json", "session.mp4"):  # an earlier session's, of another start.npz
+            (self.out_dir / stale).unlink(missing_ok=True)
         save_particles(self.out_dir / "start.npz", particles)
         self.files["start.npz"] = self.out_dir / "start.npz"
         self.listeners: list[tuple[Callable[[bytes], None], Callable[[dict], None]]] = []
         self._commands: queue.Queue = queue.Queue()
         self._abort = threading.Event()
         self._stopping = threading.Event()
-        self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self.playing = True
         self.view = "top"
         self._frame_times: deque = deque(maxlen=64)
         self._last_frame = 0.0
         self._process = None
-        self._saved = 0
+        self._saved = max((int(p.stem[6:]) for p in self.out_dir.glob("state_*.npz") if p.stem[6:].isdigit()),
+                          default=0)
         self._init_clock()
         self._initial = self._checkpoint()
 
@@ -391,10 +394,10 @@ class Session:
                 f = room / seg
                 path.append((path[-1][0] + f * (nxt[0] - path[-1][0]), path[-1][1] + f * (nxt[1] - path[-1][1])))
                 room = 0.0
-        if len(path) == 1 and g.released:
+        if len(path) == 1 and g.released and g.acted:
             self._gesture = None
             return None
-        g.last = path[-1]
+        g.last, g.acted = path[-1], True
         s = g.settings
         common = {"start": start, "duration": duration, "path": [list(p) for p in path], "radius": s.radius}
         if s.tool == "pour":
