@@ -120,6 +120,25 @@ def test_undo_goes_back_exactly_and_reset_to_the_start(tmp_path):
     assert load_particles(session.files["state_001.npz"]).count == session.start_particles.count
 
 
+def test_undo_interrupts_a_running_tick(tmp_path):
+    from sandwarp.studio.protocol import Simple
+
+    session = Session(small_sand(), tmp_path / "studio")
+    session.run_tick()
+    before = session.solver.to_particles()
+    drag(session, "wipe", [[4, 12], [28, 12]])
+    session.run_tick()
+    steps = session.solver.steps
+    session.submit(Simple("undo"))
+    assert session.run_tick() is False  # stopped after one batch
+    assert session.solver.steps == steps + 1
+    session.step()  # rewinds, mid-tick
+    assert session.time == session.tick_time(1) and not session.actions
+    np.testing.assert_array_equal(session.solver.to_particles().positions, before.positions)
+    session.step()  # and goes on from there
+    assert session.time == session.tick_time(2)
+
+
 def test_session_video_and_drawing_process(tmp_path):
     import imageio.v3 as iio
 
