@@ -32,7 +32,7 @@ distance-to-final curve is compared with ours by DDC (``sandwarp.metrics.ddc``; 
 with weights, else 1 − SSIM). Ours against itself is 0 by definition of DDC.
 
 Defaults: on a CPU 128 px, 200 curves × 12 points, 200 iterations (the preview preset otherwise),
-which takes about a quarter of an hour for the four default images on two cores; on CUDA the
+which takes about ten minutes for the four default images on a 2-core CPU; on CUDA the
 preset's own sizes (``--preset paper``: 512 px, 700 × 20, 10,000 iterations). When the number of
 iterations differs from the preset's, the topology schedule (pass interval and the frozen last
 iterations) is scaled in the same proportion, so a short fit gets as many topology passes per
