@@ -66,7 +66,8 @@ def _starting_sand(source: Path | None, out_dir: Path, device: str, budget: int,
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("studio"),
               show_default=True, help="Session folder: start.npz, saved states, edits.json, session.mp4.")
 @click.option("--budget", type=click.IntRange(8, 50_000_000), default=None,
-              help="Particles for an image or strokes (default 200k on a GPU, 20k on the CPU).")
+              help="Particles to lift an image or strokes to, or of the blank layer (default 200k on a GPU, 20k on "
+                   "the CPU).")
 @click.option("--view", type=click.IntRange(16, 4096), default=None,
               help="Long side of the streamed view, px (default: the picture's size).")
 @click.option("--preset", type=click.Choice(["preview", "paper"]), default="preview", show_default=True,
@@ -75,7 +76,7 @@ def _starting_sand(source: Path | None, out_dir: Path, device: str, budget: int,
 @click.option("--iterations", type=click.IntRange(1, 1_000_000), default=None, help="Fit iterations for an IMAGE.")
 def studio(source, host, port, allow_hosts, device, out_dir, budget, view, preset, size, iterations):
     """Play with the sand in a local web page: smear, pour, wipe, freeze, undo, record edits.json."""
-    from sandwarp.studio.server import LOCAL_HOSTS, allowed_hosts, serve
+    from sandwarp.studio.server import LOCAL_HOSTS, WILDCARDS, allowed_hosts, serve
     from sandwarp.studio.session import Session
 
     try:
@@ -89,13 +90,16 @@ def studio(source, host, port, allow_hosts, device, out_dir, budget, view, prese
     h, w = particles.domain.image_size
     view_size = None if view is None else (max(1, round(view * h / max(h, w))), max(1, round(view * w / max(h, w))))
     session = Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes)
-    if host not in LOCAL_HOSTS:
-        names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
-        click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine on "
-                    f"port {port} as one of {names} can use it and download its files.", fg="red", bold=True,
-                    err=True)
 
     def ready(url: str, bound: int) -> None:
+        if host not in LOCAL_HOSTS:
+            names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
+            click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine "
+                        f"on port {bound} by one of the names {names} (--allow-host adds names) can use it and "
+                        f"download its files.", fg="red",
+                        bold=True, err=True)
+        if host in WILDCARDS:
+            url = f"http://127.0.0.1:{bound}/"
         click.echo(f"studio: {particles.count} particles, session folder {out_dir}")
         click.echo(f"studio: open {url}   (Ctrl-C stops)")
 

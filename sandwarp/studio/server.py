@@ -28,6 +28,7 @@ from sandwarp.studio.protocol import MAX_MESSAGE_BYTES, ProtocolError, parse_mes
 from sandwarp.studio.session import Session
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+WILDCARDS = ("0.0.0.0", "::", "")  # bind addresses meaning every interface
 MAX_QUEUED_COMMANDS = 2000  # commands waiting for the session; beyond, the page is told to slow down
 _STATIC = {"index.html": "text/html", "studio.js": "text/javascript"}
 log = logging.getLogger("sandwarp.studio")
@@ -91,7 +92,7 @@ STATE = web.AppKey("studio", dict)  # {"port": the port the studio answers at, "
 def allowed_hosts(host: str, extra: Iterable[str] = ()) -> set[str]:
     """Host names the studio answers to when bound to ``host``."""
     names = set(LOCAL_HOSTS) | {h.lower() for h in extra}
-    if host not in ("0.0.0.0", "::", ""):
+    if host not in WILDCARDS:
         names.add(host.lower())
     return names
 
