@@ -9,6 +9,7 @@ import pytest
 aiohttp = pytest.importorskip("aiohttp", reason="the studio needs aiohttp (pip install sandwarp[studio])")
 
 from sandwarp.cli.main import main  # noqa: E402
+from sandwarp.physics.config import SimConfig  # noqa: E402
 from sandwarp.physics.particles import load_particles  # noqa: E402
 from sandwarp.physics.render import column_maps  # noqa: E402
 from sandwarp.studio.protocol import MAX_MESSAGE_BYTES, Limits, ProtocolError, parse_message  # noqa: E402
@@ -64,8 +65,9 @@ def test_valid_messages_parse():
     assert parse_message('{"op": "undo"}', LIMITS).op == "undo"
 
 
-def test_recorded_session_replays_to_the_same_state_with_simulate(tmp_path, capsys):
-    session = Session(small_sand(), tmp_path / "studio")
+@pytest.mark.parametrize("batch", [1, 20])  # the CPU's and the GPU's steps per solver launch
+def test_recorded_session_replays_to_the_same_state_with_simulate(tmp_path, capsys, batch):
+    session = Session(small_sand(), tmp_path / "studio", config=SimConfig(substeps_per_launch=batch))
     session.run_tick()
     drag(session, "smear", [[4, 12], [16, 12], [28, 12]], strength=1.0)
     command(session, op="freeze", on=True, safe_radius=6, speed_threshold=0.05)
