@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import zipfile
 from pathlib import Path
 
@@ -23,34 +22,53 @@ def _npz_format(path: Path) -> str | None:
         return None
 
 
-def _starting_sand(source: Path | None, out_dir: Path, device: str, budget: int, preset: str, size, iterations):
-    """(particles, strokes or None) for the studio from an image, strokes.npz, particles.npz or nothing."""
-    from sandwarp.physics.lift import lift_strokes
+def _read_source(source: Path | None):
+    """What the studio starts from, read and checked before anything is served:
+    ("layer", None), ("particles", Particles), ("strokes", Strokes) or ("image", path)."""
+    from sandwarp.images import load_image
     from sandwarp.physics.particles import PARTICLES_FORMAT, load_particles
     from sandwarp.strokes import load_strokes
-    from sandwarp.studio.scene import sand_layer
 
     if source is None:
-        click.echo("studio: no input, starting from an even layer of sand", err=True)
-        return sand_layer(budget=budget), None
+        return "layer", None
     if not source.is_file():
         raise SandwarpError(f"input not found: {source}")
-    fmt = _npz_format(source) if source.suffix.lower() == ".npz" else None
+    if source.suffix.lower() != ".npz":
+        load_image(source, max_side=16)  # refuses what is not an image
+        return "image", source
+    fmt = _npz_format(source)
     if fmt == PARTICLES_FORMAT:
-        return load_particles(source), None
+        return "particles", load_particles(source)
     if fmt is not None and fmt.startswith("sandwarp.strokes"):
-        strokes = load_strokes(source)
-    elif source.suffix.lower() == ".npz":
-        raise SandwarpError(f"{source} is neither strokes.npz nor particles.npz (format {fmt!r})")
-    else:
+        return "strokes", load_strokes(source)
+    raise SandwarpError(f"{source} is neither strokes.npz nor particles.npz (format {fmt!r})")
+
+
+def _starting_sand(kind: str, data, out_dir: Path, device: str, budget: int, preset: str, size, iterations,
+                   stage):
+    """(particles, strokes or None) from ``_read_source``'s answer: fit an image, lift strokes, or lay
+    an even layer of sand; ``stage(text)`` tells the page what is being prepared."""
+    from sandwarp.physics.lift import lift_strokes
+    from sandwarp.studio.scene import sand_layer
+
+    if kind == "layer":
+        click.echo("studio: no input, starting from an even layer of sand", err=True)
+        return sand_layer(budget=budget), None
+    if kind == "particles":
+        return data, None
+    strokes = data
+    if kind == "image":
         from sandwarp.fit.api import fit_image
         from sandwarp.fit.config import preset_config
 
         config = preset_config(preset, size=size, iterations=iterations)
-        click.echo(f"studio: fitting {source} (preset {preset}: {config.iterations} iterations at {config.size} px) "
-                   f"into {out_dir / 'fit'}", err=True)
-        strokes = fit_image(source, out_dir / "fit", config, device).strokes
-    click.echo(f"studio: lifting {strokes.n_strokes} strokes to at most {budget} particles", err=True)
+        text = f"fitting {data.name} (preset {preset}: {config.iterations} iterations at {config.size} px)"
+        click.echo(f"studio: {text} into {out_dir / 'fit'}", err=True)
+        stage(f"{text}; the terminal shows the progress")
+        strokes = fit_image(data, out_dir / "fit", config, device).strokes
+    text = f"lifting {strokes.n_strokes} strokes to at most {budget} particles"
+    click.echo(f"studio: {text}", err=True)
+    stage(text)
     return lift_strokes(strokes, budget=budget, device=device), strokes
 
 
@@ -76,7 +94,7 @@ def _starting_sand(source: Path | None, out_dir: Path, device: str, budget: int,
 @click.option("--iterations", type=click.IntRange(1, 1_000_000), default=None, help="Fit iterations for an IMAGE.")
 def studio(source, host, port, allow_hosts, device, out_dir, budget, view, preset, size, iterations):
     """Play with the sand in a local web page: smear, pour, wipe, freeze, undo, record edits.json."""
-    from sandwarp.studio.server import LOCAL_HOSTS, WILDCARDS, allowed_hosts, serve
+    from sandwarp.studio.server import LOCAL_HOSTS, WILDCARDS, StudioServer, allowed_hosts
     from sandwarp.studio.session import Session
 
     try:
@@ -85,26 +103,27 @@ def studio(source, host, port, allow_hosts, device, out_dir, budget, view, prese
         raise SandwarpError(str(exc)) from None
     click.echo(f"device: {device}", err=True)
     writable_dir(out_dir)
+    kind, data = _read_source(source)
     budget = budget or (200_000 if device.startswith("cuda") else 20_000)
-    particles, strokes = _starting_sand(source, out_dir, device, budget, preset, size, iterations)
-    h, w = particles.domain.image_size
-    view_size = None if view is None else (max(1, round(view * h / max(h, w))), max(1, round(view * w / max(h, w))))
-    session = Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes)
-
-    def ready(url: str, bound: int) -> None:
-        if host not in LOCAL_HOSTS:
-            names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
-            click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine "
-                        f"on port {bound} by one of the names {names} (--allow-host adds names) can use it and "
-                        f"download its files.", fg="red",
-                        bold=True, err=True)
-        if host in WILDCARDS:
-            url = f"http://127.0.0.1:{bound}/"
-        click.echo(f"studio: {particles.count} particles, session folder {out_dir}")
-        click.echo(f"studio: open {url}   (Ctrl-C stops)")
-
+    if host not in LOCAL_HOSTS:
+        names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
+        click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine on "
+                    f"its port by one of the names {names} (--allow-host adds names) can use it and download its "
+                    f"files.", fg="red", bold=True, err=True)
     try:
-        asyncio.run(serve(session, host, port, allow_hosts, ready=ready))
+        with StudioServer(host, port, allow_hosts) as server:
+            url = f"http://127.0.0.1:{server.port}/" if host in WILDCARDS else server.url
+            click.echo(f"studio: open {url}   (Ctrl-C stops)")
+            server.stage("preparing the sand")
+            particles, strokes = _starting_sand(kind, data, out_dir, device, budget, preset, size, iterations,
+                                                server.stage)
+            h, w = particles.domain.image_size
+            view_size = None if view is None else (max(1, round(view * h / max(h, w))),
+                                                   max(1, round(view * w / max(h, w))))
+            server.stage("starting the simulation")
+            server.attach(Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes))
+            click.echo(f"studio: {particles.count} particles ready, session folder {out_dir}")
+            server.wait()
     except OSError as exc:
         raise SandwarpError(f"cannot serve on {host}:{port}: {exc.strerror or exc}") from None
     except KeyboardInterrupt:

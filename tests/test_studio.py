@@ -169,7 +169,7 @@ def test_session_video_and_drawing_process(tmp_path):
 async def _studio_server(session, body):
     """Run ``body(port)`` against a live server on a free port, then stop it."""
     stop, ready = asyncio.Event(), asyncio.get_running_loop().create_future()
-    task = asyncio.create_task(serve(session, "127.0.0.1", 0, ready=lambda url, port: ready.set_result(port),
+    task = asyncio.create_task(serve(session, "127.0.0.1", 0, ready=lambda app, url, port: ready.set_result(port),
                                      stop=stop))
     try:
         port = await asyncio.wait_for(ready, 60)
@@ -238,6 +238,27 @@ def test_server_refuses_foreign_origins_and_hosts_and_survives_bad_messages(tmp_
     asyncio.run(_studio_server(session, body))
 
 
+def test_page_shows_the_preparation_until_the_session_is_attached(tmp_path):
+    from sandwarp.studio.server import StudioServer
+
+    with StudioServer() as server:
+        base = f"http://127.0.0.1:{server.port}"
+
+        async def body():
+            async with aiohttp.ClientSession() as http, http.ws_connect(base + "/ws", origin=base) as ws:
+                assert (await _receive_until(ws, _is("preparing")))["stage"] == "starting"
+                await ws.send_str('{"op": "play"}')
+                assert "preparing" in (await _receive_until(ws, _is("error")))["message"]
+                assert (await http.get(base + "/files/start.npz")).status == 404
+                server.stage("lifting")
+                assert (await _receive_until(ws, _is("preparing")))["stage"] == "lifting"
+                server.attach(Session(small_sand(), tmp_path / "studio"))
+                assert (await _receive_until(ws, _is("hello")))["image_size"] == [24, 32]
+                assert isinstance(await _receive_until(ws, lambda m: isinstance(m, bytes)), bytes)
+
+        asyncio.run(body())
+
+
 def test_studio_cli_serves_particles_and_stops_on_ctrl_c(tmp_path):
     import signal
     import subprocess
@@ -252,9 +273,10 @@ def test_studio_cli_serves_particles_and_stops_on_ctrl_c(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = None
-        for line in proc.stdout:
+        for line in proc.stdout:  # the URL comes first, then the sand is ready
             if "open http" in line:
                 url = line.split("open ")[1].split()[0]
+            if "particles ready" in line:
                 break
         assert url is not None and url.startswith("http://127.0.0.1:")
         with urllib.request.urlopen(url, timeout=30) as page:

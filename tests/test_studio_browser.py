@@ -4,10 +4,8 @@ Needs Debian's ``chromium`` and the Python ``playwright`` package (driving that 
 ``executable_path``; no browser download); skipped with the reason when either is missing.
 """
 
-import asyncio
 import os
 import shutil
-import threading
 
 import numpy as np
 import pytest
@@ -19,40 +17,11 @@ if CHROMIUM is None:
     pytest.skip("needs Debian's chromium (apt-get install chromium)", allow_module_level=True)
 
 from sandwarp.studio.scene import sand_layer  # noqa: E402
-from sandwarp.studio.server import serve  # noqa: E402
+from sandwarp.studio.server import StudioServer  # noqa: E402
 from sandwarp.studio.session import Session  # noqa: E402
 
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-
-class StudioThread:
-    """The studio server on a free port, in a thread with its own event loop."""
-
-    def __init__(self, session):
-        self.session = session
-        self.port = None
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
-
-    async def _main(self):
-        self._stop = asyncio.Event()
-        self._loop = asyncio.get_running_loop()
-
-        def ready(url, port):
-            self.port = port
-            self._ready.set()
-
-        await serve(self.session, "127.0.0.1", 0, ready=ready, stop=self._stop)
-
-    def __enter__(self):
-        self._thread.start()
-        assert self._ready.wait(60), "the studio did not start"
-        return self
-
-    def __exit__(self, *exc):
-        self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(60)
 
 
 def canvas_pixels(page) -> np.ndarray:
@@ -69,7 +38,7 @@ def canvas_pixels(page) -> np.ndarray:
 def test_dragging_a_smear_leaves_a_trough_in_the_streamed_frames(tmp_path):
     sand = sand_layer((24, 32), budget=1600, canvas_width=0.16, thickness=0.006)
     session = Session(sand, tmp_path / "studio", view_size=(48, 64))
-    with StudioThread(session) as studio, sync_api.sync_playwright() as pw:
+    with StudioServer(session=session) as studio, sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1200, "height": 800})

@@ -81,7 +81,7 @@ def bench_websocket(session: Session, seconds: float, view: int) -> dict:
 
     async def main():
         stop, ready = asyncio.Event(), asyncio.get_running_loop().create_future()
-        task = asyncio.create_task(serve(session, "127.0.0.1", 0, ready=lambda u, p: ready.set_result(p), stop=stop))
+        task = asyncio.create_task(serve(session, "127.0.0.1", 0, ready=lambda a, u, p: ready.set_result(p), stop=stop))
         port = await ready
         base = f"http://127.0.0.1:{port}"
         async with aiohttp.ClientSession() as http, http.ws_connect(base + "/ws", origin=base) as ws:

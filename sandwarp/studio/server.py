@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 import weakref
 from collections import deque
 from collections.abc import Iterable
@@ -105,9 +106,10 @@ def _split_host(value: str) -> tuple[str, int | None]:
         return "", None
 
 
-def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.Application:
-    """The aiohttp application over ``session``, answering ``hosts`` at ``app[STATE]["port"]``
-    (``port``, or set by ``serve`` once the socket is bound)."""
+def make_app(hosts: set[str], session: Session | None = None, port: int | None = None) -> web.Application:
+    """The aiohttp application answering ``hosts`` at ``app[STATE]["port"]`` (``port``, or set by
+    ``serve`` once bound).  Without a ``session`` the page shows the stage of its preparation
+    (``set_stage``) until ``attach`` gives it one."""
 
     def host_ok(request: web.Request) -> bool:
         name, p = _split_host(request.headers.get("Host", ""))
@@ -137,7 +139,7 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
         return response
 
     app = web.Application(middlewares=[guard], client_max_size=MAX_MESSAGE_BYTES)
-    app[STATE] = {"port": port, "hub": None}
+    state = app[STATE] = {"port": port, "hub": None, "session": None, "stage": "starting"}
     static = resources.files("sandwarp.studio") / "static"
 
     async def page(request: web.Request) -> web.Response:
@@ -147,7 +149,8 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
         return web.Response(body=(static / name).read_bytes(), content_type=_STATIC[name], charset="utf-8")
 
     async def download(request: web.Request) -> web.StreamResponse:
-        path = session.files.get(request.match_info["name"])
+        session = state["session"]
+        path = session.files.get(request.match_info["name"]) if session is not None else None
         if path is None or not path.is_file():
             raise web.HTTPNotFound()
         return web.FileResponse(path, headers={"Content-Disposition": f'attachment; filename="{path.name}"'})
@@ -158,16 +161,19 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
         ws = web.WebSocketResponse(max_msg_size=4 * MAX_MESSAGE_BYTES, heartbeat=30.0)
         await ws.prepare(request)
         client = _Client(ws)
-        hub = request.app[STATE]["hub"]
+        hub = state["hub"]
         hub.clients.add(client)
-        client.push_message(session.hello())
-        if hub.last_frame is not None:
-            client.push_frame(hub.last_frame)
+        if state["session"] is None:
+            client.push_message({"type": "preparing", "stage": state["stage"]})
+        else:
+            client.push_message(state["session"].hello())
+            if hub.last_frame is not None:
+                client.push_frame(hub.last_frame)
         pump = asyncio.ensure_future(client.pump())
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT or msg.type == WSMsgType.BINARY:
-                    _receive(session, client, msg.data)
+                    _receive(state["session"], client, msg.data)
                 elif msg.type == WSMsgType.ERROR:
                     break
         except Exception:  # one client's failure never reaches the server
@@ -181,19 +187,19 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
         return ws
 
     async def started(app: web.Application) -> None:
-        hub = _Hub(asyncio.get_running_loop())
-        app[STATE]["hub"] = hub
-        session.listeners.append((hub.on_frame, hub.on_message))
-        session.start()
+        state["hub"] = _Hub(asyncio.get_running_loop())
+        if session is not None:
+            attach(app, session)
 
     async def closing(app: web.Application) -> None:
-        for client in list(app[STATE]["hub"].clients):
+        for client in list(state["hub"].clients):
             await client.ws.close()
 
     async def stopped(app: web.Application) -> None:
-        hub = app[STATE]["hub"]
-        session.listeners.remove((hub.on_frame, hub.on_message))
-        await asyncio.get_running_loop().run_in_executor(None, session.stop)
+        if state["session"] is not None:
+            hub = state["hub"]
+            state["session"].listeners.remove((hub.on_frame, hub.on_message))
+            await asyncio.get_running_loop().run_in_executor(None, state["session"].stop)
 
     app.router.add_get("/", page)
     app.router.add_get("/{name:(index\\.html|studio\\.js)}", page)
@@ -205,9 +211,27 @@ def make_app(session: Session, hosts: set[str], port: int | None = None) -> web.
     return app
 
 
-def _receive(session: Session, client: _Client, data) -> None:
+def set_stage(app: web.Application, stage: str) -> None:
+    """Tell the pages what the studio is preparing (on the event loop)."""
+    app[STATE]["stage"] = stage
+    app[STATE]["hub"].on_message({"type": "preparing", "stage": stage})
+
+
+def attach(app: web.Application, session: Session) -> None:
+    """Give the running application its session and start it (on the event loop)."""
+    state = app[STATE]
+    hub = state["hub"]
+    state["session"] = session
+    session.listeners.append((hub.on_frame, hub.on_message))
+    hub.on_message(session.hello())
+    session.start()
+
+
+def _receive(session: Session | None, client: _Client, data) -> None:
     """Validate one message and queue it for the session, or tell the client why not."""
     try:
+        if session is None:
+            raise ProtocolError("the studio is still preparing the sand")
         command = parse_message(data, session.limits)
         if session.pending_commands() > MAX_QUEUED_COMMANDS:
             raise ProtocolError("the session is busy: too many actions waiting")
@@ -217,13 +241,14 @@ def _receive(session: Session, client: _Client, data) -> None:
     session.submit(command)
 
 
-async def serve(session: Session, host: str, port: int, extra_hosts: Iterable[str] = (),
+async def serve(session: Session | None, host: str, port: int, extra_hosts: Iterable[str] = (),
                 ready=None, stop: asyncio.Event | None = None) -> None:
-    """Serve ``session`` at http://host:port until ``stop`` is set (or the task is cancelled).
+    """Serve at http://host:port until ``stop`` is set (or the task is cancelled).
 
-    ``ready(url, port)`` is called once the socket is bound (``port`` 0 picks a free one).
+    ``ready(app, url, port)`` is called once the socket is bound (``port`` 0 picks a free one);
+    without a ``session``, give one later with ``attach``.
     """
-    app = make_app(session, allowed_hosts(host, extra_hosts))
+    app = make_app(allowed_hosts(host, extra_hosts), session)
     runner = web.AppRunner(app, handle_signals=False, access_log=None)
     try:
         await runner.setup()
@@ -233,7 +258,64 @@ async def serve(session: Session, host: str, port: int, extra_hosts: Iterable[st
         app[STATE]["port"] = bound
         shown = f"[{host}]" if ":" in host else host
         if ready is not None:
-            ready(f"http://{shown}:{bound}/", bound)
+            ready(app, f"http://{shown}:{bound}/", bound)
         await (stop.wait() if stop is not None else asyncio.Event().wait())
     finally:
         await runner.cleanup()
+
+
+class StudioServer:
+    """``serve`` in a background thread with its own event loop, for a caller that keeps its main
+    thread (the command line prepares the sand there, so Ctrl-C reaches the fit; tests drive a browser).
+
+    Use as a context manager: ``url``/``port`` are set on entry; ``stage(text)`` and
+    ``attach(session)`` may be called from any thread.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, extra_hosts: Iterable[str] = (),
+                 session: Session | None = None):
+        self._args = (session, host, port, tuple(extra_hosts))
+        self._bound = threading.Event()
+        self._error: BaseException | None = None
+        self.url = self.port = None
+        self._thread = threading.Thread(target=self._run, name="sandwarp-studio-server", daemon=True)
+
+    def _run(self) -> None:
+        async def main():
+            self._loop = asyncio.get_running_loop()
+            self._stop = asyncio.Event()
+            await serve(*self._args, ready=self._ready, stop=self._stop)
+
+        try:
+            asyncio.run(main())
+        except BaseException as exc:  # reported by __enter__ (e.g. the port is taken)
+            self._error = exc
+        finally:
+            self._bound.set()
+
+    def _ready(self, app, url, port) -> None:
+        self._app, self.url, self.port = app, url, port
+        self._bound.set()
+
+    def __enter__(self) -> "StudioServer":
+        self._thread.start()
+        self._bound.wait()
+        if self._error is not None:
+            raise self._error
+        return self
+
+    def stage(self, text: str) -> None:
+        self._loop.call_soon_threadsafe(set_stage, self._app, text)
+
+    def attach(self, session: Session) -> None:
+        self._loop.call_soon_threadsafe(attach, self._app, session)
+
+    def wait(self) -> None:
+        """Block until the server stops (Ctrl-C still reaches the calling thread)."""
+        while self._thread.is_alive():
+            self._thread.join(0.5)
+
+    def __exit__(self, *exc) -> None:
+        if self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._stop.set)
+            self._thread.join(60)

@@ -47,7 +47,21 @@ function onHello(h) {
   log(`connected: ${imageSize[1]}×${imageSize[0]} px picture on ${h.device}, ${h.fps} ticks per simulated second`);
 }
 
+let preparing = null;  // {stage, since} while the studio prepares the sand
+setInterval(() => {
+  if (preparing) {
+    const secs = Math.round((performance.now() - preparing.since) / 1000);
+    $("status").textContent = `preparing: ${preparing.stage} (${secs} s)`;
+  }
+}, 500);
+
+function onPreparing(m) {
+  preparing = { stage: m.stage, since: preparing ? preparing.since : performance.now() };
+  log(`preparing: ${m.stage}`);
+}
+
 function onStatus(s) {
+  preparing = null;
   studio.status = s;
   playing = s.playing;
   $("play").textContent = playing ? "pause" : "play";
@@ -87,7 +101,8 @@ function connect() {
   ws.onmessage = (ev) => {
     if (typeof ev.data !== "string") { onFrame(ev.data); return; }
     const m = JSON.parse(ev.data);
-    if (m.type === "hello") onHello(m);
+    if (m.type === "hello") { preparing = null; onHello(m); }
+    else if (m.type === "preparing") onPreparing(m);
     else if (m.type === "status") onStatus(m);
     else if (m.type === "file") onFile(m);
     else if (m.type === "error") { studio.errors.push(m.message); log(m.message, "error"); }
