@@ -95,3 +95,24 @@ def test_resume_without_checkpoint_is_refused(tmp_path):
     Image.fromarray(skimage.data.camera()).save(path)
     with pytest.raises(SandwarpError, match="no checkpoint"):
         fit_image(path, tmp_path / "none", replace(SMALL, size=32, iterations=5), "cpu", resume=True, progress=False)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_graph_iterations_match_eager_ones():
+    """Two fitters in a row, with topology passes (recaptures) and a pair-list poll, graph vs eager."""
+    target = target_of("astronaut", 96)
+    cfg = replace(SMALL, strokes=120, iterations=70, topology=TopologyConfig(every=20, freeze_last=10))
+    results = []
+    for graph in (True, False, True):
+        f = Fitter(target, LIGHT_TABLE, ABSORPTION, replace(cfg, cuda_graph=graph), "cuda:0")
+        for _ in range(cfg.iterations):
+            f.step()
+            if f.topology_due():
+                f.apply_topology()
+        torch.cuda.synchronize()
+        assert f.stats.cuda_graph_error is None
+        assert (f.stats.cuda_graph_captures > 0) == graph
+        results.append(f.params.means_px().detach().cpu())
+    assert results[0].shape == results[1].shape == results[2].shape
+    assert torch.allclose(results[0], results[1], atol=0.05)
+    assert torch.allclose(results[0], results[2], atol=0.05)

@@ -66,11 +66,12 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=None, help="fit steps before timing (default: 10%% of the preset)")
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--full", action="store_true", help="also time the whole fit of the preset")
+    ap.add_argument("--cuda-graph", action="store_true", help="on CUDA, capture the iteration in a CUDA graph")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     device = resolve_device(args.device)
     preset = args.preset or ("paper" if device.startswith("cuda") else "preview")
-    config = preset_config(preset)
+    config = preset_config(preset, cuda_graph=args.cuda_graph)
     photo = getattr(skimage.data, args.image)().astype(np.float32) / 255
     if photo.ndim == 2:
         photo = np.repeat(photo[..., None], 3, axis=2)
@@ -93,15 +94,22 @@ def main(argv=None):
         splat_density(*leaves, tensors[4], h, w).sum().backward()
 
     rows = []
+
+    def row(name, seconds):
+        rows.append((name, seconds))
+        print(f"{name:52s} {1000 * seconds:10.3f} ms", flush=True)
+
+    print(f"device {device}; preset {preset}; {h}x{w}; {p.n_strokes} strokes, {p.n_points} kernels; "
+          f"CUDA graph {'on' if config.cuda_graph and device.startswith('cuda') else 'off'}", flush=True)
     t_warp = timed(warp_fwd_bwd, device, repeats)
-    rows.append(("splat fwd+bwd, Warp tile-binned", t_warp))
+    row("splat fwd+bwd, Warp tile-binned", t_warp)
     chunk = 64 if device.startswith("cuda") else 16
     t_dense = timed(lambda: dense_fwd_bwd(*tensors, h, w, chunk), device, max(1, repeats // 50))
-    rows.append(("splat fwd+bwd, dense torch", t_dense))
-    fitter_iter = timed(fitter.step, device, repeats)
-    rows.append(("full iteration (splat, regularizers, Adan, StepLR)", fitter_iter))
+    row("splat fwd+bwd, dense torch", t_dense)
+    row("full iteration (splat, regularizers, Adan, StepLR)", timed(fitter.step, device, repeats))
     result = {"device": device, "gpu": torch.cuda.get_device_name() if device.startswith("cuda") else None,
               "preset": preset, "size": [h, w], "strokes": p.n_strokes, "kernels": p.n_points,
+              "cuda_graph": config.cuda_graph and device.startswith("cuda"),
               "ms": {name: 1000 * t for name, t in rows}, "dense_over_warp": t_dense / t_warp}
     if args.full:
         full = Fitter(target, LIGHT_TABLE, ABSORPTION, config, device)
@@ -112,14 +120,10 @@ def main(argv=None):
         total = time.perf_counter() - t
         with torch.no_grad():
             mse = float(((full.render()[1] - full.target) ** 2).mean())
-        rows.append((f"whole fit, {config.iterations} iterations with topology", total))
+        row(f"whole fit, {config.iterations} iterations with topology", total)
         result["full_fit_s"] = total
+        result["full_fit_ms_per_iteration"] = 1000 * total / config.iterations
         result["full_fit_psnr"] = -10 * np.log10(mse)
-    print(f"device {device} {result['gpu'] or ''}; preset {preset}; {h}x{w}; "
-          f"{p.n_strokes} strokes, {p.n_points} kernels")
-    print(f"{'':52s} {'ms':>10s}")
-    for name, t in rows:
-        print(f"{name:52s} {1000 * t:10.3f}")
     print(f"dense / Warp splat: {t_dense / t_warp:.1f}x")
     if "full_fit_psnr" in result:
         print(f"whole-fit PSNR: {result['full_fit_psnr']:.2f} dB")

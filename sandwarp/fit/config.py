@@ -74,7 +74,8 @@ class FitConfig:
         additive: True = ablation SR: additive light on a dark canvas instead of absorption.
         topology: see TopologyConfig.
         checkpoint_every: iterations between checkpoints.
-        cuda_graph: on CUDA, capture an iteration in a CUDA graph and replay it (False: eager).
+        cuda_graph: on CUDA, capture an iteration in a CUDA graph and replay it (experimental;
+            default eager).
         seed: random seed of the initialisation.
     """
 
@@ -101,7 +102,7 @@ class FitConfig:
     additive: bool = False
     topology: TopologyConfig = field(default_factory=TopologyConfig)
     checkpoint_every: int = 500
-    cuda_graph: bool = True
+    cuda_graph: bool = False
     seed: int = 0
 
     def to_dict(self) -> dict:
