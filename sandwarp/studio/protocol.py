@@ -11,7 +11,7 @@ The page sends JSON text messages, each an object with an ``op``:
 
 Anything else — not JSON, too large, an unknown op or field, a number out of range — raises
 ``ProtocolError`` with a one-line reason that the server sends back; the session goes on.
-The server sends JSON text (``hello``, ``status``, ``notice``, ``error``, ``file``) and binary
+The server sends JSON text (``preparing``, ``hello``, ``status``, ``notice``, ``error``, ``file``) and binary
 frames (JPEG).
 """
 
