@@ -6,6 +6,7 @@ import sys
 
 import click
 
+from sandwarp.atomic import sigterm_as_exit
 from sandwarp.errors import SandwarpError
 
 
@@ -36,7 +37,8 @@ def main(argv: list[str] | None = None) -> None:
     """Console-script entry point."""
     _register()
     try:
-        app.main(args=argv, prog_name="sandwarp", standalone_mode=False)
+        with sigterm_as_exit():
+            app.main(args=argv, prog_name="sandwarp", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("Interrupted.", err=True)
         sys.exit(130)

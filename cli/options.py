@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -61,13 +61,22 @@ def fit_config_from_options(preset: str, iterations, strokes, points, size, seed
 
 
 def writable_dir(path) -> None:
-    """Refuse an output folder that cannot be created or written, before any work."""
-    p = Path(path)
+    """Refuse an output folder that cannot be created or written, before any work.
+
+    Tries a real file in the nearest existing folder (``os.access`` says yes to root even on
+    read-only mounts), and refuses a path that runs through a regular file.
+    """
+    p = Path(path).absolute()
     if p.exists() and not p.is_dir():
-        raise SandwarpError(f"output {p} exists and is not a folder")
-    parent = p if p.exists() else next((a for a in p.absolute().parents if a.exists()), None)
-    if parent is None or not os.access(parent, os.W_OK):
-        raise SandwarpError(f"cannot write to {p}")
+        raise SandwarpError(f"output {path} exists and is not a folder")
+    existing = next(a for a in (p, *p.parents) if a.exists())
+    if not existing.is_dir():
+        raise SandwarpError(f"cannot create {path}: {existing} is a file")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise SandwarpError(f"cannot write to {path}: {exc.strerror or exc}") from None
 
 
 def echo_outputs(**paths) -> None:

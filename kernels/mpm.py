@@ -165,7 +165,7 @@ def choose_dt(
     """Launch with dim 1.  dt[0] = clamp(cfl·dx / (c + v_max), dt_min, dt_max), never past t_stop.
 
     ``max_speed[0]`` (m/s) is the largest particle speed of the previous step and is reset here
-    for the coming ``g2p``; ``clock[0]`` (s) advances by dt; the contacts move by velocity·dt.
+    for the coming ``g2p`` (not by a no-op step, so the dt after it still follows the CFL rule); ``clock[0]`` (s) advances by dt; the contacts move by velocity·dt.
     dt = 0 once the clock has reached ``t_stop[0]``: every kernel of the step is then a no-op.
     """
     v = max_speed[0]
@@ -179,8 +179,8 @@ def choose_dt(
     elif remaining < 2.0 * step:
         step = 0.5 * remaining  # two half steps land on t_stop without a sliver of a step
     dt[0] = step
-    max_speed[0] = 0.0
-    if step > 0.0:
+    if step > 0.0:  # a no-op step keeps the speed estimate for the next real one
+        max_speed[0] = 0.0
         clock[0] = clock[0] + step
         step_count[0] = step_count[0] + 1
         for c in range(MAX_CONTACTS):

@@ -20,10 +20,8 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import signal
 import sys
 import tempfile
-import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -31,7 +29,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from sandwarp.atomic import atomic_dir, atomic_path
+from sandwarp.atomic import atomic_dir, atomic_path, sigterm_as_exit
 from sandwarp.errors import SandwarpError
 from sandwarp.images import to_uint8
 from sandwarp.splat import CUTOFF_SIGMA, TILE, PairCapacity, composite, splat_density
@@ -424,24 +422,6 @@ class _GifSink:
         self.frames = []
 
 
-@contextlib.contextmanager
-def _sigterm_as_exit():
-    """While writing, turn SIGTERM (e.g. ``timeout``, ``kill``) into SystemExit(143) so the
-    temporary outputs are removed as on Ctrl-C (main thread only; elsewhere a no-op)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def stop(signum, frame):
-        raise SystemExit(128 + signum)
-
-    previous = signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float = 30.0,
                 total: int | None = None, frames_dir: str | os.PathLike | None = None,
                 crf: int = 18, progress: bool = True) -> Path:
@@ -464,7 +444,7 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     if frames_dir is not None:
         frames_dir = check_frames_dir(frames_dir)
     with contextlib.ExitStack() as stack:
-        stack.enter_context(_sigterm_as_exit())
+        stack.enter_context(sigterm_as_exit())
         tmp = stack.enter_context(atomic_path(path))
         png_dir = stack.enter_context(atomic_dir(frames_dir)) if frames_dir is not None else None
         sink = _Mp4Sink(tmp, fps, crf) if path.suffix.lower() == ".mp4" else _GifSink(tmp, fps)

@@ -102,8 +102,6 @@ class LiveSolver(MPMSolver):
             return True
         if REPLAY_BATCH % self.config.substeps_per_launch:
             raise ValueError(f"batch size {self.config.substeps_per_launch} does not divide {REPLAY_BATCH}")
-        if getattr(self, "_stop_target", None) != t_stop:
-            self._stop_target, self._stop_first_step = t_stop, self.steps
         self.t_stop.assign(np.array([t_stop], dtype=np.float32))
         while True:
             self._launch_batch()
@@ -112,10 +110,6 @@ class LiveSolver(MPMSolver):
                 raise SimulationError(f"simulation became unstable (non-finite values) near t = {clock:.4g} s "
                                       f"after {self.steps} steps")
             if clock >= np.float32(t_stop):
-                if (self.steps - self._stop_first_step) % REPLAY_BATCH:
-                    self.max_speed.zero_()  # what advance's no-op steps after t_stop do
-                    self.dt.zero_()
-                self._stop_target = None
                 return True
             if on_batch is not None:
                 on_batch(clock)
