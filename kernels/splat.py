@@ -14,8 +14,8 @@ well-behaved) and differs from the untruncated Gaussian by at most ``e^{−4.5} 
 
 Binning: the image is cut into ``TILE × TILE`` pixel tiles.  ``bin_count`` counts, per tile,
 the kernels whose cut-off ellipse meets the box of the tile's pixel centres (an exact
-ellipse–box test, not just the bounding rectangle); an exclusive scan of the counts gives each
-tile's start in a flat pair list; ``bin_emit`` writes the (tile, kernel) pairs (a counting
+ellipse–box test, not just the bounding rectangle); an exclusive scan of the counts (done by
+the caller) gives each tile's start in a flat pair list; ``bin_emit`` writes the (tile, kernel) pairs (a counting
 sort: order inside a tile is arbitrary, which the order-free sum allows).  The pair list has a
 fixed capacity chosen on the host; pairs beyond it are dropped and ``total`` tells how many
 were needed, so the host can grow it without a synchronisation inside an iteration.
@@ -151,14 +151,6 @@ def bin_count(
             box = tile_box(tx, ty, width, height)
             if ellipse_meets_box(mean, conic[0], conic[1], conic[2], box[0], box[1], box[2], box[3]):
                 wp.atomic_add(tile_counts, ty * tiles_x + tx, 1)
-
-
-@wp.kernel
-def bin_total(tile_starts: wp.array(dtype=wp.int32), tile_counts: wp.array(dtype=wp.int32),
-              total: wp.array(dtype=wp.int32)):
-    """total[0] = number of (tile, kernel) pairs; launch with dim 1."""
-    last = tile_counts.shape[0] - 1
-    total[0] = tile_starts[last] + tile_counts[last]
 
 
 @wp.kernel

@@ -102,16 +102,15 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
     grid = [width, height, tiles_x, tiles_y]
     while True:
         counts = torch.zeros(n_tiles, dtype=torch.int32, device=device)
-        starts = torch.empty_like(counts)
         cursor = torch.zeros_like(counts)
-        total = torch.empty(1, dtype=torch.int32, device=device)
         pair_kernel = torch.empty(capacity.capacity, dtype=torch.int32, device=device)
         pair_tile = torch.empty_like(pair_kernel)
         if n_points:
             wp.launch(K.bin_count, dim=n_points, inputs=geometry + [warp_view(opacity)] + grid,
                       outputs=[warp_view(counts), warp_view(conics, wp.vec3), warp_view(alphas)])
-        wp.utils.array_scan(warp_view(counts), warp_view(starts), inclusive=False)
-        wp.launch(K.bin_total, dim=1, inputs=[warp_view(starts), warp_view(counts)], outputs=[warp_view(total)])
+        # exclusive scan in torch: no allocation outside torch's pool, so the splat stays capturable
+        starts = torch.cumsum(counts, 0, dtype=torch.int32) - counts
+        total = starts[-1:] + counts[-1:]
         if n_points:
             wp.launch(K.bin_emit, dim=n_points,
                       inputs=geometry + [warp_view(conics, wp.vec3), warp_view(alphas)] + grid + [warp_view(starts)],

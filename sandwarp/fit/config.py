@@ -74,8 +74,10 @@ class FitConfig:
         additive: True = ablation SR: additive light on a dark canvas instead of absorption.
         topology: see TopologyConfig.
         checkpoint_every: iterations between checkpoints.
-        cuda_graph: on CUDA, capture an iteration in a CUDA graph and replay it (experimental;
-            default eager).
+        cuda_graph: on CUDA, capture an iteration in a CUDA graph and replay it. Experimental
+            and off by default: 0.47 ms an iteration on an H100 in steady state (eager: 6.6 ms),
+            but a whole paper fit captured from its first iteration has hit an illegal-address
+            error after recaptures, not yet understood.
         seed: random seed of the initialisation.
     """
 

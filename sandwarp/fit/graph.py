@@ -1,8 +1,9 @@
 """One fit iteration captured in a CUDA graph (torch ops and Warp launches on one stream).
 
 Capture needs fixed shapes and addresses, so a graph lives for one stroke topology and one
-pair-list capacity; the Fitter drops it when either changes. Warp is told about the torch-
-driven capture (``external=True``) so its temporary allocations become graph allocations.
+pair-list capacity; the Fitter drops it when either changes. Warp only launches kernels into
+the torch-driven capture: every buffer of an iteration is a torch tensor from the graph's
+pool (no Warp allocation happens inside an iteration).
 """
 
 from __future__ import annotations
@@ -10,10 +11,8 @@ from __future__ import annotations
 from typing import Callable
 
 import torch
-import warp as wp
 
 from sandwarp.splat import PairCapacity
-from sandwarp.warp_bridge import warp_stream
 
 
 class StepGraph:
@@ -32,12 +31,7 @@ class StepGraph:
         capacity.capturing = True
         try:
             with torch.cuda.graph(graph, stream=side, capture_error_mode="thread_local"):
-                stream = warp_stream(side)
-                wp.capture_begin(stream=stream, external=True)
-                try:
-                    output = body()
-                finally:
-                    wp.capture_end(stream=stream)
+                output = body()
         finally:
             capacity.capturing = False
         torch.cuda.current_stream(device).wait_stream(side)
