@@ -231,10 +231,15 @@ class MPMSolver:
             self._graph = capture.graph
         wp.capture_launch(self._graph)
 
-    def advance(self, t_stop: float, progress=None) -> None:
-        """Step until the clock reads ``t_stop`` (s).  ``progress(t)`` is called after every batch."""
+    def advance(self, t_stop: float, progress=None, should_pause=None) -> bool:
+        """Step until the clock reads ``t_stop`` (s); True once it does.
+
+        ``progress(t)`` is called after every batch of ``substeps_per_launch`` steps; when
+        ``should_pause()`` is then true it returns False, and a later call goes on from there
+        (the steps taken do not depend on where it paused: a step past ``t_stop`` is a no-op).
+        """
         if t_stop <= self.time:
-            return
+            return True
         self.t_stop.assign(np.array([t_stop], dtype=np.float32))
         while True:
             self._launch_batch()
@@ -245,7 +250,9 @@ class MPMSolver:
             if progress is not None:
                 progress(clock)
             if clock >= np.float32(t_stop):
-                return
+                return True
+            if should_pause is not None and should_pause():
+                return False
 
     @property
     def time(self) -> float:

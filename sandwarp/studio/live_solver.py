@@ -1,28 +1,20 @@
-"""The MPM solver with what a live session needs on top: snapshots, growing capacity, stepping in pieces.
+"""The MPM solver with what a live session needs on top: snapshots and growing capacity.
 
-``MPMSolver`` steps to a stop in one call; the studio must stay responsive, so ``run_to`` runs
-batches of ``SimConfig.substeps_per_launch`` steps and returns between them when asked.  Every
-step picks its own dt on the device from the clock, ``t_stop`` and the largest particle speed of
-the step before — except that ``choose_dt`` also zeroes that speed on the no-op steps a batch
-runs after reaching ``t_stop``, so ``advance``'s result depends on its batch size.  ``run_to``
-reproduces the run of ``advance`` with batches of ``replay_batch`` steps (simulate's default)
-whatever its own batch size (a divisor of it): after reaching a stop in n steps it zeroes the
-speed as those no-op steps would have when n is not a multiple of ``replay_batch``.  That is what
-lets ``sandwarp simulate`` replay a recorded session exactly.
+The studio stays responsive by stepping with ``MPMSolver.advance(..., should_pause=...)``,
+which returns between batches when asked; every step picks its own dt on the device from the
+clock, ``t_stop`` and the previous step's largest speed (no-op steps past ``t_stop`` change
+nothing), so where a tick paused does not change the result, and ``sandwarp simulate`` replays
+a recorded session exactly.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import warp as wp
 
-from sandwarp.physics.config import SimConfig
-from sandwarp.physics.solver import MPMSolver, SimulationError
-
-REPLAY_BATCH = SimConfig().substeps_per_launch  # steps per batch of ``sandwarp simulate``
+from sandwarp.physics.solver import MPMSolver
 
 _PARTICLE_ARRAYS = ("x", "v", "vol", "affine", "deform", "stress", "vcorr")
 _SCALAR_ARRAYS = ("n_active_dev", "max_speed", "clock", "t_stop", "dt", "step_count", "bad",
@@ -46,7 +38,7 @@ class SolverSnapshot:
 
 
 class LiveSolver(MPMSolver):
-    """``MPMSolver`` plus ``snapshot``/``restore``, ``reserve`` (more room for poured sand) and ``run_to``."""
+    """``MPMSolver`` plus ``snapshot``/``restore`` and ``reserve`` (more room for poured sand)."""
 
     def snapshot(self) -> SolverSnapshot:
         n = self.n_active
@@ -90,28 +82,3 @@ class LiveSolver(MPMSolver):
             grown[:old] = a
             setattr(self, k, grown)
         self._graph = None  # a captured graph holds the old arrays
-
-    def run_to(self, t_stop: float, on_batch: Callable[[float], None] | None = None,
-               should_pause: Callable[[], bool] | None = None) -> bool:
-        """Step toward ``t_stop`` (s) as ``advance`` does; True once the clock reads it.
-
-        After every batch ``on_batch(clock)`` runs (e.g. to render a frame); when
-        ``should_pause()`` is then true it returns False and a later call goes on from there.
-        """
-        if t_stop <= self.time:
-            return True
-        if REPLAY_BATCH % self.config.substeps_per_launch:
-            raise ValueError(f"batch size {self.config.substeps_per_launch} does not divide {REPLAY_BATCH}")
-        self.t_stop.assign(np.array([t_stop], dtype=np.float32))
-        while True:
-            self._launch_batch()
-            clock, bad = float(self.clock.numpy()[0]), int(self.bad.numpy()[0])
-            if bad:
-                raise SimulationError(f"simulation became unstable (non-finite values) near t = {clock:.4g} s "
-                                      f"after {self.steps} steps")
-            if clock >= np.float32(t_stop):
-                return True
-            if on_batch is not None:
-                on_batch(clock)
-            if should_pause is not None and should_pause():
-                return False

@@ -428,7 +428,7 @@ class Session:
             self._begin_tick()
         while self._stops:
             t = self._stops[0]
-            if not self.solver.run_to(t, self._between_batches, self._abort.is_set):
+            if not self.solver.advance(t, self._between_batches, self._abort.is_set):
                 return False
             self.schedule.emit(self.solver, self._prev, t, self.stop_index)
             self._prev = t
