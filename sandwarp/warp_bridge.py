@@ -33,9 +33,13 @@ def resolve_device(name: str = "auto") -> str:
     raise ValueError(f"unknown device {name!r} (use auto, cpu or cuda[:N])")
 
 
-def warp_view(t: torch.Tensor, dtype=None) -> wp.array:
-    """Zero-copy Warp view of a detached, contiguous tensor (``dtype`` e.g. ``wp.vec2`` for (n, 2))."""
-    return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False)
+def warp_view(t: torch.Tensor, dtype=None):
+    """Zero-copy Warp array descriptor of a contiguous tensor, for ``wp.launch`` arguments only.
+
+    ``dtype`` is the Warp element type (e.g. ``wp.vec2`` for an (n, 2) float32 tensor). The
+    descriptor (``return_ctype``) skips building a ``wp.array``: a launch costs less host time.
+    """
+    return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False, return_ctype=True)
 
 
 _warp_streams: dict[int, wp.Stream] = {}
