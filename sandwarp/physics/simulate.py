@@ -44,7 +44,7 @@ class SimResult:
     record: dict
 
 
-class _Edits:
+class EditSchedule:
     """The timed actions of one run, in world units, queried at host control times."""
 
     def __init__(self, actions: list[Action], particles: Particles, unit_volume: float):
@@ -140,7 +140,7 @@ class _Edits:
                              self.unit_volume, a.extinction or self.extinction, seed=seed * 7919 + i)
 
 
-def _unit_volume(particles: Particles) -> float:
+def unit_volume(particles: Particles) -> float:
     if particles.count:
         return float(np.median(particles.volumes))
     return (particles.domain.dx / 2.0) ** 3
@@ -168,8 +168,8 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
         raise SandwarpError(f"simulate: seconds must be positive, got {seconds}")
     if not (math.isfinite(fps) and fps > 0):
         raise SandwarpError(f"simulate: fps must be positive, got {fps}")
-    unit = _unit_volume(particles)
-    schedule = _Edits(edits, particles, unit)
+    unit = unit_volume(particles)
+    schedule = EditSchedule(edits, particles, unit)
     schedule.check_overlaps(MAX_CONTACTS)
     solver = MPMSolver(particles, config, device, capacity=particles.count + schedule.pour_particles())
     dom = particles.domain

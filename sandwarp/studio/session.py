@@ -41,7 +41,7 @@ from sandwarp.physics.config import SimConfig
 from sandwarp.physics.edits import EDITS_FORMAT, Action, Pour, parse_edits
 from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import footprint_sigma
-from sandwarp.physics.simulate import _Edits, _unit_volume
+from sandwarp.physics.simulate import EditSchedule, unit_volume
 from sandwarp.physics.solver import SimulationError
 from sandwarp.strokes import Strokes
 from sandwarp.studio.frames import FrameRenderer, decode, encode
@@ -55,7 +55,7 @@ MAX_VIDEO_FRAMES = 30 * 60 * 10  # tick frames kept for the session video (10 mi
 log = logging.getLogger("sandwarp.studio")
 
 
-class LiveEdits(_Edits):
+class LiveEdits(EditSchedule):
     """simulate's edit schedule over a list that grows while the session runs (and shrinks on undo)."""
 
     def __init__(self, particles: Particles, unit_volume: float):
@@ -158,7 +158,7 @@ class Session:
         if config is None:
             config = SimConfig(substeps_per_launch=1 if device == "cpu" else SimConfig().substeps_per_launch)
         self.config = config
-        self.unit_volume = _unit_volume(particles)
+        self.unit_volume = unit_volume(particles)
         self.solver = LiveSolver(particles, config, device, capacity=particles.count + 1024)
         self.schedule = LiveEdits(particles, self.unit_volume)
         sigma = footprint_sigma(particles.positions, dom.image_size, dom.world_per_pixel) if particles.count else 1.0
