@@ -9,7 +9,7 @@ import pytest
 import skimage.data
 from PIL import Image
 
-from sandwarp.cli.main import main
+from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.images import resize_long_side
 from sandwarp.plan import Plan, Region, classify_strokes, load_plan, make_plan, review_plan, save_plan
@@ -28,15 +28,6 @@ def photo(name, side=128):
 def plans():
     return {name: (photo(name), make_plan(photo(name))) for name in PHOTOS}
 
-
-def run_cli(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def box_plan(h=60, w=80, order_disk_first=False):

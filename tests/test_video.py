@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import imageio.v3 as iio
 
-from sandwarp.cli.main import main
+from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.order import order_strokes
 from sandwarp.render import render_strokes
@@ -33,15 +33,6 @@ def psnr(a, b):
     mse = float(np.mean((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2))
     return 10 * np.log10(1.0 / max(mse, 1e-20))
 
-
-def run_cli(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_schedule_follows_order_and_length():
