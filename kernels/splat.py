@@ -20,6 +20,13 @@ sort: order inside a tile is arbitrary, which the order-free sum allows).  The p
 fixed capacity chosen on the host; pairs beyond it are dropped and ``total`` tells how many
 were needed, so the host can grow it without a synchronisation inside an iteration.
 
+What ``bin_emit`` wrote is authoritative: tile ``t`` holds the pairs
+``tile_starts[t] .. tile_end(t)``, the first ``min(cursor, count)`` it emitted.  The two passes
+repeat the same ellipse–box test, but the compiler may round it differently in the two kernels
+(FMA contraction), so a borderline kernel can be counted and not emitted or the reverse; an
+unwritten slot is never read (it would hold stale or foreign data, e.g. after a CUDA graph's
+memory is recycled), and a surplus pair is dropped instead of spilling into the next tile.
+
 Forward is one thread per pixel over its tile's pairs.  Backward is one thread per pair over
 the tile's pixels, accumulating the kernel's gradients locally and adding them once with
 atomics: cost follows the pixels each kernel really covers.
@@ -166,11 +173,13 @@ def bin_emit(
     tiles_x: int,
     tiles_y: int,
     tile_starts: wp.array(dtype=wp.int32),
+    tile_counts: wp.array(dtype=wp.int32),
     tile_cursor: wp.array(dtype=wp.int32),
     pair_kernel: wp.array(dtype=wp.int32),
     pair_tile: wp.array(dtype=wp.int32),
 ):
-    """Per kernel: write (tile, kernel) into every tile's slice of the pair list (same test as bin_count)."""
+    """Per kernel: write (tile, kernel) into every tile's slice of the pair list (same test as
+    bin_count); ``tile_cursor`` (zeroed) ends as the number of pairs each tile was offered."""
     p = wp.tid()
     if alphas[p] == 0.0:
         return
@@ -184,10 +193,18 @@ def bin_emit(
             box = tile_box(tx, ty, width, height)
             if ellipse_meets_box(mean, conic[0], conic[1], conic[2], box[0], box[1], box[2], box[3]):
                 t = ty * tiles_x + tx
-                slot = tile_starts[t] + wp.atomic_add(tile_cursor, t, 1)
-                if slot < capacity:
+                rank = wp.atomic_add(tile_cursor, t, 1)
+                slot = tile_starts[t] + rank
+                if rank < tile_counts[t] and slot < capacity:
                     pair_kernel[slot] = p
                     pair_tile[slot] = t
+
+
+@wp.func
+def tile_end(t: int, tile_starts: wp.array(dtype=wp.int32), tile_counts: wp.array(dtype=wp.int32),
+             tile_cursor: wp.array(dtype=wp.int32), capacity: int) -> int:
+    """One past the last pair slot bin_emit wrote for tile ``t``."""
+    return wp.min(tile_starts[t] + wp.min(tile_counts[t], tile_cursor[t]), capacity)
 
 
 @wp.func
@@ -209,6 +226,7 @@ def splat_forward(
     tiles_x: int,
     tile_starts: wp.array(dtype=wp.int32),
     tile_counts: wp.array(dtype=wp.int32),
+    tile_cursor: wp.array(dtype=wp.int32),
     pair_kernel: wp.array(dtype=wp.int32),
     density: wp.array2d(dtype=float),
 ):
@@ -216,7 +234,7 @@ def splat_forward(
     i, j = wp.tid()
     t = (i // TILE) * tiles_x + j // TILE
     start = tile_starts[t]
-    end = wp.min(start + tile_counts[t], pair_kernel.shape[0])
+    end = tile_end(t, tile_starts, tile_counts, tile_cursor, pair_kernel.shape[0])
     px = float(j) + 0.5
     py = float(i) + 0.5
     acc = float(0.0)
@@ -240,6 +258,9 @@ def splat_backward(
     opacity: wp.array(dtype=float),
     tiles_x: int,
     total: wp.array(dtype=wp.int32),
+    tile_starts: wp.array(dtype=wp.int32),
+    tile_counts: wp.array(dtype=wp.int32),
+    tile_cursor: wp.array(dtype=wp.int32),
     pair_kernel: wp.array(dtype=wp.int32),
     pair_tile: wp.array(dtype=wp.int32),
     grad_density: wp.array2d(dtype=float),
@@ -248,12 +269,19 @@ def splat_backward(
     grad_scales: wp.array(dtype=wp.vec2),
     grad_opacity: wp.array(dtype=float),
 ):
-    """Adjoint of splat_forward, one thread per (tile, kernel) pair; dim = pair capacity."""
+    """Adjoint of splat_forward, one thread per (tile, kernel) pair; dim = pair capacity.
+
+    Slot ``e`` is a pair only if it lies in the written part of its tile's slice (an unwritten
+    slot's tile index is garbage, and then ``e`` is outside that tile's written part)."""
     e = wp.tid()
     if e >= total[0]:
         return
-    p = pair_kernel[e]
     t = pair_tile[e]
+    if t < 0 or t >= tile_starts.shape[0]:
+        return
+    if e < tile_starts[t] or e >= tile_end(t, tile_starts, tile_counts, tile_cursor, pair_kernel.shape[0]):
+        return
+    p = pair_kernel[e]
     s = point_stroke[p]
     height = grad_density.shape[0]
     width = grad_density.shape[1]

@@ -82,12 +82,17 @@ class Binning:
 
     tiles_x: int
     tile_starts: torch.Tensor  # (T,) int32
-    tile_counts: torch.Tensor  # (T,) int32
+    tile_counts: torch.Tensor  # (T,) int32 pairs counted per tile
+    tile_cursor: torch.Tensor  # (T,) int32 pairs emitted per tile (the written part is the smaller)
     conics: torch.Tensor  # (P, 3) float32 inverse covariances (a, b, c)
     alphas: torch.Tensor  # (P,) float32 opacity of every kernel (0 = skipped)
     pair_kernel: torch.Tensor  # (capacity,) int32
     pair_tile: torch.Tensor  # (capacity,) int32
     total: torch.Tensor  # (1,) int32, pairs needed (may exceed capacity)
+
+    def tile_views(self) -> list:
+        """Launch views of (tile_starts, tile_counts, tile_cursor), the kernels' tile arguments."""
+        return [warp_view(self.tile_starts), warp_view(self.tile_counts), warp_view(self.tile_cursor)]
 
 
 def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: PairCapacity) -> Binning:
@@ -113,13 +118,14 @@ def _bin(means, angles, point_stroke, scales, opacity, height, width, capacity: 
         total = starts[-1:] + counts[-1:]
         if n_points:
             wp.launch(K.bin_emit, dim=n_points,
-                      inputs=geometry + [warp_view(conics, wp.vec3), warp_view(alphas)] + grid + [warp_view(starts)],
+                      inputs=geometry + [warp_view(conics, wp.vec3), warp_view(alphas)] + grid
+                      + [warp_view(starts), warp_view(counts)],
                       outputs=[warp_view(cursor), warp_view(pair_kernel), warp_view(pair_tile)])
         capacity.last_total = total
         check = capacity.wants_check(device)
         capacity.calls += 1
         if not check or not capacity.grow_for(int(total.item()), device):
-            return Binning(tiles_x, starts, counts, conics, alphas, pair_kernel, pair_tile, total)
+            return Binning(tiles_x, starts, counts, cursor, conics, alphas, pair_kernel, pair_tile, total)
 
 
 class _SplatDensity(torch.autograd.Function):
@@ -133,17 +139,18 @@ class _SplatDensity(torch.autograd.Function):
             wp.launch(K.splat_forward, dim=(height, width),
                       inputs=[warp_view(means, wp.vec2), warp_view(binning.conics, wp.vec3),
                               warp_view(binning.alphas), binning.tiles_x,
-                              warp_view(binning.tile_starts), warp_view(binning.tile_counts),
-                              warp_view(binning.pair_kernel)],
+                              *binning.tile_views(), warp_view(binning.pair_kernel)],
                       outputs=[warp_view(density)])
-        ctx.save_for_backward(means, angles, scales, opacity, point_stroke,
-                              binning.pair_kernel, binning.pair_tile, binning.total)
+        ctx.save_for_backward(means, angles, scales, opacity, point_stroke, binning.tile_starts,
+                              binning.tile_counts, binning.tile_cursor, binning.pair_kernel,
+                              binning.pair_tile, binning.total)
         ctx.tiles_x = binning.tiles_x
         return density
 
     @staticmethod
     def backward(ctx, grad_density):
-        means, angles, scales, opacity, point_stroke, pair_kernel, pair_tile, total = ctx.saved_tensors
+        (means, angles, scales, opacity, point_stroke, tile_starts, tile_counts, tile_cursor,
+         pair_kernel, pair_tile, total) = ctx.saved_tensors
         grad_density = grad_density.detach().contiguous().float()
         g_means = torch.zeros_like(means)
         g_angles = torch.zeros_like(angles)
@@ -153,7 +160,8 @@ class _SplatDensity(torch.autograd.Function):
             wp.launch(K.splat_backward, dim=pair_kernel.shape[0],
                       inputs=[warp_view(means, wp.vec2), warp_view(angles), warp_view(point_stroke),
                               warp_view(scales, wp.vec2), warp_view(opacity), ctx.tiles_x,
-                              warp_view(total), warp_view(pair_kernel), warp_view(pair_tile),
+                              warp_view(total), warp_view(tile_starts), warp_view(tile_counts),
+                              warp_view(tile_cursor), warp_view(pair_kernel), warp_view(pair_tile),
                               warp_view(grad_density)],
                       outputs=[warp_view(g_means, wp.vec2), warp_view(g_angles),
                                warp_view(g_scales, wp.vec2), warp_view(g_opacity)])

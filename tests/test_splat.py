@@ -116,6 +116,40 @@ def test_binning_follows_the_covered_tiles(device, rng):
     assert len(got - expected) <= 0.15 * len(expected) + 4
 
 
+def test_slots_past_a_tiles_written_part_are_never_read(device, rng, monkeypatch):
+    """bin_count and bin_emit may round their shared test differently on a borderline kernel;
+    a tile's slice then ends in an unwritten slot, which forward and backward must skip (on a
+    CUDA graph's recycled memory it holds garbage)."""
+    import sandwarp.splat as S
+
+    h, w = 48, 64
+    arrays = random_strokes(rng, 15, h, w, scale=(2.0, 8.0))
+    weights = torch.tensor(rng.standard_normal((h, w)), dtype=torch.float32, device=device)
+    real_bin = S._bin
+
+    def run(unwritten: str | None):
+        def bin_with_unwritten_slot(*args):
+            b = real_bin(*args)
+            if unwritten is not None:
+                t = int(torch.argmax(b.tile_counts))
+                last = int(b.tile_starts[t] + b.tile_counts[t] - 1)
+                b.tile_cursor[t] = b.tile_counts[t] - 1  # emit offered one pair fewer than counted
+                if unwritten == "stale":  # the slot holds a copy of the tile's first pair
+                    b.pair_kernel[last] = b.pair_kernel[int(b.tile_starts[t])]
+            return b
+
+        monkeypatch.setattr(S, "_bin", bin_with_unwritten_slot)
+        leaves = as_tensors(arrays, device, grad=True)
+        density = splat_density(*leaves, h, w, capacity=PairCapacity())
+        (density * weights).sum().backward()
+        return [density.detach()] + [t.grad for t in leaves[:4]]
+
+    complete, dropped, stale = run(None), run("dropped"), run("stale")
+    assert not torch.equal(complete[0], dropped[0])  # the shortened tile lost a kernel
+    for a, b in zip(dropped, stale):  # (atomics make CUDA sums order-dependent in the last bits)
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_skips_invisible_strokes_and_handles_empty_input(device):
     means = torch.tensor([[10.5, 10.5], [20.5, 20.5]], device=device)
     angles = torch.zeros(2, device=device)

@@ -68,6 +68,7 @@ class Fitter:
             # spinning beside it cost 5x per iteration on a busy 2-core machine (56 vs 312 ms)
             torch.set_num_threads(1)
         self._graph: StepGraph | None = None
+        self._capture_stream: torch.cuda.Stream | None = None
         self._set_params(StrokeParams.create(**init, unit_px=max(self.height, self.width), device=device))
         step_size = max(1, int(config.lr_step_fraction * config.iterations))
         self.optimizer = Adan(self.params.leaves(),
@@ -134,10 +135,11 @@ class Fitter:
 
     def _graph_step(self) -> torch.Tensor:
         if self._graph is None:
-            rec = self._iterate()  # eager: loads modules, sizes the pair list, allocates state
-            self.capacity.grow_for(int(self.capacity.last_total.item()), self.device)
+            if self._capture_stream is None:
+                self._capture_stream = torch.cuda.Stream(self.device)
+            rec = StepGraph.warm_up(self._iterate, self.capacity, self._capture_stream)  # this step
             try:
-                self._graph = StepGraph.capture(self._iterate, self.capacity, self.device)
+                self._graph = StepGraph.capture(self._iterate, self.capacity, self._capture_stream)
                 self.stats.cuda_graph_captures += 1
             except RuntimeError as exc:  # keep fitting, eagerly, and say why in fit.json
                 self.stats.cuda_graph_error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
