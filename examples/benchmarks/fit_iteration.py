@@ -6,7 +6,8 @@ Prints a table. Rows:
 - splat fwd+bwd, Warp tile-binned, and the dense torch reference (all pixels × all kernels, in
   chunks of kernels so it fits in memory), on the same strokes (a state after warm-up steps);
 - one full iteration of the preset (splat forward + backward, regularizers, Adan step, StepLR);
-- the whole fit of the preset (iterations with topology), when --full is given.
+  on CUDA both eagerly (the baseline) and replayed from a CUDA graph (the default);
+- the whole fit of the preset (iterations with topology, default execution), when --full is given.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import skimage.data
@@ -66,12 +68,12 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=None, help="fit steps before timing (default: 10%% of the preset)")
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--full", action="store_true", help="also time the whole fit of the preset")
-    ap.add_argument("--cuda-graph", action="store_true", help="on CUDA, capture the iteration in a CUDA graph")
+    ap.add_argument("--no-cuda-graph", action="store_true", help="the whole fit without CUDA graphs (eager)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     device = resolve_device(args.device)
     preset = args.preset or ("paper" if device.startswith("cuda") else "preview")
-    config = preset_config(preset, cuda_graph=args.cuda_graph)
+    config = preset_config(preset, cuda_graph=not args.no_cuda_graph)
     photo = getattr(skimage.data, args.image)().astype(np.float32) / 255
     if photo.ndim == 2:
         photo = np.repeat(photo[..., None], 3, axis=2)
@@ -99,17 +101,20 @@ def main(argv=None):
         rows.append((name, seconds))
         print(f"{name:52s} {1000 * seconds:10.3f} ms", flush=True)
 
+    cuda = device.startswith("cuda")
     print(f"device {device}; preset {preset}; {h}x{w}; {p.n_strokes} strokes, {p.n_points} kernels; "
-          f"CUDA graph {'on' if config.cuda_graph and device.startswith('cuda') else 'off'}", flush=True)
+          f"whole fit with CUDA graph {'on' if config.cuda_graph and cuda else 'off'}", flush=True)
     t_warp = timed(warp_fwd_bwd, device, repeats)
     row("splat fwd+bwd, Warp tile-binned", t_warp)
     chunk = 64 if device.startswith("cuda") else 16
     t_dense = timed(lambda: dense_fwd_bwd(*tensors, h, w, chunk), device, max(1, repeats // 50))
     row("splat fwd+bwd, dense torch", t_dense)
-    row("full iteration (splat, regularizers, Adan, StepLR)", timed(fitter.step, device, repeats))
-    result = {"device": device, "gpu": torch.cuda.get_device_name() if device.startswith("cuda") else None,
+    for mode, graph in (("eager", False), ("CUDA graph", True)) if cuda else (("eager", False),):
+        fitter.config = replace(config, cuda_graph=graph)
+        row(f"full iteration, {mode} (splat, regularizers, Adan, StepLR)", timed(fitter.step, device, repeats))
+    result = {"device": device, "gpu": torch.cuda.get_device_name() if cuda else None,
               "preset": preset, "size": [h, w], "strokes": p.n_strokes, "kernels": p.n_points,
-              "cuda_graph": config.cuda_graph and device.startswith("cuda"),
+              "cuda_graph": config.cuda_graph and cuda,
               "ms": {name: 1000 * t for name, t in rows}, "dense_over_warp": t_dense / t_warp}
     if args.full:
         full = Fitter(target, LIGHT_TABLE, ABSORPTION, config, device)

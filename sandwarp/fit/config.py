@@ -74,10 +74,10 @@ class FitConfig:
         additive: True = ablation SR: additive light on a dark canvas instead of absorption.
         topology: see TopologyConfig.
         checkpoint_every: iterations between checkpoints.
-        cuda_graph: on CUDA, capture an iteration in a CUDA graph and replay it. Experimental
-            and off by default: 0.47 ms an iteration on an H100 in steady state (eager: 6.6 ms),
-            but a whole paper fit captured from its first iteration has hit an illegal-address
-            error after recaptures, not yet understood.
+        cuda_graph: on CUDA, capture an iteration in a CUDA graph (once per stroke topology and
+            pair-list size) and replay it: an eager iteration is bound by host and launch
+            overhead. Ignored on the CPU. An execution choice, not part of the fit: results
+            agree with eager ones to float rounding, and ``--resume`` may change it.
         seed: random seed of the initialisation.
     """
 
@@ -104,7 +104,7 @@ class FitConfig:
     additive: bool = False
     topology: TopologyConfig = field(default_factory=TopologyConfig)
     checkpoint_every: int = 500
-    cuda_graph: bool = False
+    cuda_graph: bool = True
     seed: int = 0
 
     def to_dict(self) -> dict:
