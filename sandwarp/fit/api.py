@@ -152,7 +152,7 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
         "strokes": fitter.params.n_strokes, "kernels": fitter.params.n_points,
         "timings": {"total_s": None, "fit_s": seconds_fit, "iterations": fitter.stats.iterations_done,
                     "ms_per_iteration": 1000 * fitter.stats.seconds_optimising / max(fitter.stats.iterations_done, 1),
-                    "topology_s": fitter.stats.seconds_topology},
+                    "capture_s": fitter.stats.seconds_capturing, "topology_s": fitter.stats.seconds_topology},
         "topology": {**vars(fitter.stats.topology), "passes": fitter.stats.topology_passes},
         "binning": {"pair_capacity": fitter.capacity.capacity, "late_growths": fitter.capacity.late_growths},
         "cuda_graph": {"enabled": config.cuda_graph and fitter.device.type == "cuda",

@@ -29,7 +29,8 @@ LR_MULTIPLIERS = {"means": "lr_means", "angles": "lr_angles", "log_scales": "lr_
 class FitStats:
     """Timings and counts gathered while fitting."""
 
-    seconds_optimising: float = 0.0
+    seconds_optimising: float = 0.0  # all steps, including warm-ups and captures
+    seconds_capturing: float = 0.0  # CUDA-graph warm-up steps and captures (part of the above)
     seconds_topology: float = 0.0
     iterations_done: int = 0
     topology: TopologyReport = field(default_factory=TopologyReport)
@@ -135,6 +136,7 @@ class Fitter:
 
     def _graph_step(self) -> torch.Tensor:
         if self._graph is None:
+            t0 = time.perf_counter()
             if self._capture_stream is None:
                 self._capture_stream = torch.cuda.Stream(self.device)
             rec = StepGraph.warm_up(self._iterate, self.capacity, self._capture_stream)  # this step
@@ -144,6 +146,7 @@ class Fitter:
             except RuntimeError as exc:  # keep fitting, eagerly, and say why in fit.json
                 self.stats.cuda_graph_error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 warnings.warn(f"CUDA graph capture failed, fitting without it: {self.stats.cuda_graph_error}")
+            self.stats.seconds_capturing += time.perf_counter() - t0
             return rec
         rec = self._graph.replay()
         if self.iteration % self.capacity.check_every == 0 and self.capacity.poll(self.device):
