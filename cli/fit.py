@@ -20,7 +20,7 @@ from sandwarp.plan import load_plan
 @fit_options
 @click.option("--resume", is_flag=True, help="Continue from OUT_DIR/checkpoint.pt (left by Ctrl-C, a crash or a finished fit).")
 def fit(image, out_dir, plan_path, preset, iterations, strokes, points, size, device, seed, no_curve_guidance,
-        additive, no_stroke_merge, no_stroke_split, no_plan, no_cuda_graph, resume):
+        additive, no_stroke_merge, no_stroke_split, no_plan, cuda_graph, resume):
     """Fit curve-guided Gaussian sand strokes to IMAGE."""
     writable_dir(out_dir)
     if plan_path is not None and no_plan:
@@ -28,7 +28,7 @@ def fit(image, out_dir, plan_path, preset, iterations, strokes, points, size, de
     plan = load_plan(plan_path) if plan_path is not None else (None if no_plan else "auto")
     device, preset = device_and_preset(device, preset)
     config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
-                                     additive, no_stroke_merge, no_stroke_split, no_cuda_graph)
+                                     additive, no_stroke_merge, no_stroke_split, cuda_graph)
     try:
         result = fit_image(image, out_dir, config, device, plan=plan, resume=resume)
     except KeyboardInterrupt:

@@ -30,8 +30,8 @@ FIT_OPTIONS = [
     click.option("--no-stroke-split", is_flag=True, help="Ablation SS: no stroke splitting."),
     click.option("--no-plan", is_flag=True,
                  help="Ablation SP: no semantic plan (uniform seeds, no region terms, order by size and place)."),
-    click.option("--no-cuda-graph", is_flag=True,
-                 help="On CUDA, run every iteration eagerly instead of replaying a captured CUDA graph."),
+    click.option("--cuda-graph/--no-cuda-graph", default=True, show_default=True,
+                 help="On CUDA, replay each iteration from a captured CUDA graph, or run it eagerly."),
 ]
 
 
@@ -54,13 +54,13 @@ def device_and_preset(device: str, preset: str | None) -> tuple[str, str]:
 
 
 def fit_config_from_options(preset: str, iterations, strokes, points, size, seed, no_curve_guidance,
-                            additive, no_stroke_merge, no_stroke_split, no_cuda_graph=False):
+                            additive, no_stroke_merge, no_stroke_split, cuda_graph=True):
     """The preset with the command-line overrides applied."""
     config = preset_config(preset, iterations=iterations, strokes=strokes, points=points, size=size, seed=seed)
     topology = replace(config.topology, merge=not no_stroke_merge and not no_curve_guidance,
                        split=not no_stroke_split and not no_curve_guidance)
     return replace(config, curve_guidance=not no_curve_guidance, additive=additive, topology=topology,
-                   cuda_graph=not no_cuda_graph)
+                   cuda_graph=cuda_graph)
 
 
 def writable_dir(path) -> None:

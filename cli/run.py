@@ -27,12 +27,12 @@ from sandwarp.video import render_process_video, write_video
               help="Also lift the strokes to sand particles, settle them (sim/), and pour them as simulated sand "
                    "(physical.mp4).")
 def run(image, out_dir, preset, iterations, strokes, points, size, device, seed, no_curve_guidance, additive,
-        no_stroke_merge, no_stroke_split, no_plan, no_cuda_graph, fps, seconds, physics):
+        no_stroke_merge, no_stroke_split, no_plan, cuda_graph, fps, seconds, physics):
     """Turn IMAGE into a sand-painting process: every stage, on the preset that suits the device."""
     writable_dir(out_dir)
     device, preset = device_and_preset(device, preset)
     config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
-                                     additive, no_stroke_merge, no_stroke_split, no_cuda_graph)
+                                     additive, no_stroke_merge, no_stroke_split, cuda_graph)
     click.echo("[1/2] plan + fit" if not physics else "[1/4] plan + fit", err=True)
     result = fit_image(image, out_dir, config, device, plan=None if no_plan else "auto")
     m = result.summary

@@ -123,7 +123,7 @@ def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, de
         saved = FitConfig.from_dict(state["config"])
         if replace(saved, iterations=config.iterations, cuda_graph=config.cuda_graph) != config:
             raise SandwarpError("--resume: the checkpoint was made with other fit options "
-                                "(only --iterations and --no-cuda-graph may change)")
+                                "(only --iterations and --cuda-graph/--no-cuda-graph may change)")
         fitter.load_state_dict(state)
 
     def checkpoint(f: Fitter) -> None:
