@@ -30,8 +30,9 @@ FIT_OPTIONS = [
     click.option("--no-stroke-split", is_flag=True, help="Ablation SS: no stroke splitting."),
     click.option("--no-plan", is_flag=True,
                  help="Ablation SP: no semantic plan (uniform seeds, no region terms, order by size and place)."),
-    click.option("--cuda-graph/--no-cuda-graph", default=True, show_default=True,
-                 help="On CUDA, replay each iteration from a captured CUDA graph, or run it eagerly."),
+    click.option("--cuda-graph/--no-cuda-graph", default=False, show_default=True,
+                 help="On CUDA, replay each iteration from a captured CUDA graph (experimental; "
+                      "an iteration 14x faster on an H100), or run it eagerly."),
 ]
 
 
@@ -54,7 +55,7 @@ def device_and_preset(device: str, preset: str | None) -> tuple[str, str]:
 
 
 def fit_config_from_options(preset: str, iterations, strokes, points, size, seed, no_curve_guidance,
-                            additive, no_stroke_merge, no_stroke_split, cuda_graph=True):
+                            additive, no_stroke_merge, no_stroke_split, cuda_graph=False):
     """The preset with the command-line overrides applied."""
     config = preset_config(preset, iterations=iterations, strokes=strokes, points=points, size=size, seed=seed)
     topology = replace(config.topology, merge=not no_stroke_merge and not no_curve_guidance,

@@ -26,14 +26,14 @@ def photo(tmp_path):
 def test_fit_writes_its_outputs(tmp_path, photo):
     out = tmp_path / "out"
     r = sandwarp("fit", photo, "-o", out, "--size", 48, "--strokes", 30, "--points", 6, "--iterations", 40,
-                 "--device", "cpu", "--no-cuda-graph")
+                 "--device", "cpu", "--cuda-graph")
     assert r.returncode == 0, r.stderr
     assert "preset: preview" in r.stderr
     for name in ("strokes.npz", "target.png", "reconstruction.png", "fit.json", "checkpoint.pt"):
         assert (out / name).is_file()
     summary = json.loads((out / "fit.json").read_text())
     assert summary["device"] == "cpu" and summary["config"]["iterations"] == 40
-    assert summary["config"]["cuda_graph"] is False and summary["cuda_graph"]["enabled"] is False
+    assert summary["config"]["cuda_graph"] is True and summary["cuda_graph"]["enabled"] is False  # CPU: ignored
     assert {"psnr", "ssim"} <= set(summary["metrics"]) and summary["kernels"] > 0
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporaries left
 

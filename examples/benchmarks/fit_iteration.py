@@ -6,8 +6,9 @@ Prints a table. Rows:
 - splat fwd+bwd, Warp tile-binned, and the dense torch reference (all pixels × all kernels, in
   chunks of kernels so it fits in memory), on the same strokes (a state after warm-up steps);
 - one full iteration of the preset (splat forward + backward, regularizers, Adan step, StepLR);
-  on CUDA both eagerly (the baseline) and replayed from a CUDA graph (the default);
-- the whole fit of the preset (iterations with topology, default execution), when --full is given.
+  on CUDA both eagerly (the default) and replayed from a CUDA graph (``--cuda-graph``);
+- the whole fit of the preset (iterations with topology; eager, or from CUDA graphs with
+  --cuda-graph), when --full is given.
 """
 
 from __future__ import annotations
@@ -68,12 +69,12 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=None, help="fit steps before timing (default: 10%% of the preset)")
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--full", action="store_true", help="also time the whole fit of the preset")
-    ap.add_argument("--no-cuda-graph", action="store_true", help="the whole fit without CUDA graphs (eager)")
+    ap.add_argument("--cuda-graph", action="store_true", help="the whole fit replayed from CUDA graphs")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     device = resolve_device(args.device)
     preset = args.preset or ("paper" if device.startswith("cuda") else "preview")
-    config = preset_config(preset, cuda_graph=not args.no_cuda_graph)
+    config = preset_config(preset, cuda_graph=args.cuda_graph)
     photo = getattr(skimage.data, args.image)().astype(np.float32) / 255
     if photo.ndim == 2:
         photo = np.repeat(photo[..., None], 3, axis=2)

@@ -76,8 +76,11 @@ class FitConfig:
         checkpoint_every: iterations between checkpoints.
         cuda_graph: on CUDA, capture an iteration in a CUDA graph (once per stroke topology and
             pair-list size) and replay it: an eager iteration is bound by host and launch
-            overhead. Ignored on the CPU. An execution choice, not part of the fit: results
-            agree with eager ones to float rounding, and ``--resume`` may change it.
+            overhead. Experimental, so off by default: a whole paper fit replayed from graphs
+            once failed with an illegal address, and the fix (only the pair slots binning wrote
+            are read) is not yet confirmed on a GPU. Ignored on the CPU. An execution choice,
+            not part of the fit: results agree with eager ones to float rounding, and
+            ``--resume`` may change it.
         seed: random seed of the initialisation.
     """
 
@@ -104,7 +107,7 @@ class FitConfig:
     additive: bool = False
     topology: TopologyConfig = field(default_factory=TopologyConfig)
     checkpoint_every: int = 500
-    cuda_graph: bool = True
+    cuda_graph: bool = False
     seed: int = 0
 
     def to_dict(self) -> dict:
