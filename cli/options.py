@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from sandwarp.errors import SandwarpError
-from sandwarp.fit.config import PRESETS, preset_config
+from sandwarp.fit.config import PRESETS, FitConfig, preset_config
 from sandwarp.warp_bridge import resolve_device
 
 FIT_OPTIONS = [
@@ -30,7 +30,7 @@ FIT_OPTIONS = [
     click.option("--no-stroke-split", is_flag=True, help="Ablation SS: no stroke splitting."),
     click.option("--no-plan", is_flag=True,
                  help="Ablation SP: no semantic plan (uniform seeds, no region terms, order by size and place)."),
-    click.option("--cuda-graph/--no-cuda-graph", default=False, show_default=True,
+    click.option("--cuda-graph/--no-cuda-graph", default=FitConfig.cuda_graph, show_default=True,
                  help="On CUDA, replay each iteration from a captured CUDA graph (experimental; "
                       "an iteration 14x faster on an H100), or run it eagerly."),
 ]
@@ -55,7 +55,7 @@ def device_and_preset(device: str, preset: str | None) -> tuple[str, str]:
 
 
 def fit_config_from_options(preset: str, iterations, strokes, points, size, seed, no_curve_guidance,
-                            additive, no_stroke_merge, no_stroke_split, cuda_graph=False):
+                            additive, no_stroke_merge, no_stroke_split, cuda_graph=FitConfig.cuda_graph):
     """The preset with the command-line overrides applied."""
     config = preset_config(preset, iterations=iterations, strokes=strokes, points=points, size=size, seed=seed)
     topology = replace(config.topology, merge=not no_stroke_merge and not no_curve_guidance,
