@@ -28,12 +28,14 @@ class _StrokeEnergies(torch.autograd.Function):
     def backward(ctx, grad_spring, grad_smooth):
         means, point_stroke, offsets = ctx.saved_tensors
         g = torch.zeros_like(means)
+        # the grads of ``energy.sum()`` are expanded scalars: the dense copies must outlive the launch
+        grad_spring = grad_spring.contiguous().float()
+        grad_smooth = grad_smooth.contiguous().float()
         if means.shape[0]:
             with launch_scope(means.device):
                 wp.launch(K.stroke_energy_backward, dim=means.shape[0],
                           inputs=[warp_view(means, wp.vec2), warp_view(point_stroke), warp_view(offsets),
-                                  warp_view(grad_spring.contiguous().float()),
-                                  warp_view(grad_smooth.contiguous().float())],
+                                  warp_view(grad_spring), warp_view(grad_smooth)],
                           outputs=[warp_view(g, wp.vec2)])
         return g, None, None
 

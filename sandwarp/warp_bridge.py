@@ -38,6 +38,9 @@ def warp_view(t: torch.Tensor, dtype=None):
 
     ``dtype`` is the Warp element type (e.g. ``wp.vec2`` for an (n, 2) float32 tensor). The
     descriptor (``return_ctype``) skips building a ``wp.array``: a launch costs less host time.
+    It holds no reference to ``t``: keep ``t`` alive (a named local) until the launch is enqueued,
+    never pass a temporary such as ``warp_view(x.contiguous())`` — its memory is freed, and on
+    CUDA handed to the next allocation, before the kernel reads it.
     """
     return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False, return_ctype=True)
 

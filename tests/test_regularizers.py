@@ -30,6 +30,18 @@ def test_energies_and_gradients_match_reference(device, rng):
     assert torch.allclose(means.grad.cpu().double(), ref_means.grad, rtol=1e-4, atol=1e-5)
 
 
+def test_scalar_weighted_sums_match_reference(device, rng):
+    """The fit's form, λ_s·Σspring + λ_b·Σsmooth: both incoming grads are expanded scalars."""
+    means, offsets = make(rng, device)
+    means.requires_grad_()
+    spring, smooth = stroke_energies(means, offsets, point_strokes(offsets, means.shape[0]))
+    (0.01 * spring.sum() + 0.3 * smooth.sum()).backward()
+    ref_means = means.detach().cpu().double().requires_grad_()
+    rs, rb = stroke_energies_reference(ref_means, offsets.cpu())
+    (0.01 * rs.sum() + 0.3 * rb.sum()).backward()
+    assert torch.allclose(means.grad.cpu().double(), ref_means.grad, rtol=1e-4, atol=1e-5)
+
+
 def test_gradients_match_finite_differences(device, rng):
     means, offsets = make(rng, device)
     stroke = point_strokes(offsets, means.shape[0])

@@ -59,9 +59,9 @@ class Adan:
         with launch_scope(device):
             wp.launch(K.advance_step, dim=1, inputs=[warp_view(self.step_count)])
             for name, p in params.items():
-                grad = p.grad if p.grad is not None else torch.zeros_like(p)
+                grad = (p.grad if p.grad is not None else torch.zeros_like(p)).contiguous()  # alive until launched
                 s = self.state[name]
-                flat = [warp_view(t.view(-1)) for t in (p, grad.contiguous(), *(s[k] for k in STATE_KEYS))]
+                flat = [warp_view(t.view(-1)) for t in (p, grad, *(s[k] for k in STATE_KEYS))]
                 if p.numel():
                     wp.launch(K.adan_update, dim=p.numel(),
                               inputs=[*flat, warp_view(self.step_count), self.lrs[name], c.gamma, c.step_size,
