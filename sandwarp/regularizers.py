@@ -28,7 +28,7 @@ class _StrokeEnergies(torch.autograd.Function):
     def backward(ctx, grad_spring, grad_smooth):
         means, point_stroke, offsets = ctx.saved_tensors
         g = torch.zeros_like(means)
-        # the grads of ``energy.sum()`` are expanded scalars: the dense copies must outlive the launch
+        # the grads of ``energy.sum()`` are expanded scalars: the kernel reads dense copies
         grad_spring = grad_spring.contiguous().float()
         grad_smooth = grad_smooth.contiguous().float()
         if means.shape[0]:

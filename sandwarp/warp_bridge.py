@@ -38,11 +38,13 @@ def warp_view(t: torch.Tensor, dtype=None):
 
     ``dtype`` is the Warp element type (e.g. ``wp.vec2`` for an (n, 2) float32 tensor). The
     descriptor (``return_ctype``) skips building a ``wp.array``: a launch costs less host time.
-    It holds no reference to ``t``: keep ``t`` alive (a named local) until the launch is enqueued,
-    never pass a temporary such as ``warp_view(x.contiguous())`` — its memory is freed, and on
-    CUDA handed to the next allocation, before the kernel reads it.
+    A bare descriptor is only a pointer, so the view keeps ``t`` alive: a temporary such as
+    ``warp_view(x.contiguous())`` is not freed (and, on CUDA, handed to the next allocation)
+    before the launch that reads it is enqueued.
     """
-    return wp.from_torch(t.detach(), dtype=dtype, requires_grad=False, return_ctype=True)
+    view = wp.from_torch(t.detach(), dtype=dtype, requires_grad=False, return_ctype=True)
+    view.owner = t
+    return view
 
 
 _warp_streams: dict[int, wp.Stream] = {}

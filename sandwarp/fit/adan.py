@@ -59,7 +59,7 @@ class Adan:
         with launch_scope(device):
             wp.launch(K.advance_step, dim=1, inputs=[warp_view(self.step_count)])
             for name, p in params.items():
-                grad = (p.grad if p.grad is not None else torch.zeros_like(p)).contiguous()  # alive until launched
+                grad = (p.grad if p.grad is not None else torch.zeros_like(p)).contiguous()
                 s = self.state[name]
                 flat = [warp_view(t.view(-1)) for t in (p, grad, *(s[k] for k in STATE_KEYS))]
                 if p.numel():
