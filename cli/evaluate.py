@@ -34,10 +34,9 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
     PROCESS frames are compared with their own last frame (the distance-to-final curve); the last
     frame is scored against the target (PSNR, SSIM, GTC, LPIPS, FID).
     """
-    from tqdm import tqdm
-
     from sandwarp.images import load_image
     from sandwarp.metrics.evaluate import evaluate_process
+    from sandwarp.progress import progress_bar
     from sandwarp.process_io import read_process
 
     for output in (json_out, plot_out):
@@ -49,7 +48,7 @@ def evaluate(process, target, reference, json_out, plot_out, lpips_weights, ince
     lpips_net, inception_net = _load_networks(lpips_weights, inception_weights, device)
     result = evaluate_process(
         frames, target_image, reference_frames, lpips=lpips_net, inception=inception_net,
-        progress=lambda it, desc: tqdm(it, desc=desc, leave=False, disable=None))
+        progress=lambda it, desc: progress_bar(it, desc=desc, leave=False))
     _print_report(result, process, reference)
     try:
         _write_outputs(result, json_out, plot_out)

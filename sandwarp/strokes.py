@@ -1,4 +1,10 @@
-"""The fitted strokes (``strokes.npz``, format ``sandwarp.strokes/1``; see DESIGN.md, Files)."""
+"""The fitted strokes (``strokes.npz``, format ``sandwarp.strokes/1``; see README, Files).
+
+A file names the kernel profile its density was fitted with (key ``profile``); this sandwarp
+writes and renders ``gaussian-3sigma``, the Gaussian with compact support at 3σ,
+G(q) = (e^{−q/2} − e^{−4.5}) / (1 − e^{−4.5}) for q < 9, else 0. A file without the key was
+written before the key existed, all with that profile.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +20,7 @@ from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
 
 STROKES_FORMAT = "sandwarp.strokes/1"
+KERNEL_PROFILE = "gaussian-3sigma"  # the profile of kernels/splat.py
 
 
 @dataclass
@@ -100,7 +107,7 @@ def save_strokes(path: str | os.PathLike, strokes: Strokes) -> None:
         angles=strokes.angles.astype(np.float32), scales=strokes.scales.astype(np.float32),
         opacity=strokes.opacity.astype(np.float32), region=strokes.region.astype(np.int32),
         layer=strokes.layer.astype(np.int32), order=strokes.order.astype(np.int32),
-        meta=np.array(json.dumps(strokes.meta)),
+        profile=np.array(KERNEL_PROFILE), meta=np.array(json.dumps(strokes.meta)),
     )
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
@@ -127,6 +134,9 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
         raise SandwarpError(f"{path} lacks {', '.join(missing)}")
     if "order" not in data and require_order:
         raise SandwarpError(f"{path} has no drawing order (run `sandwarp fit` to make one)")
+    profile = str(data.get("profile", KERNEL_PROFILE))
+    if profile != KERNEL_PROFILE:
+        raise SandwarpError(f"{path} has kernel profile {profile[:40]!r}; this sandwarp renders {KERNEL_PROFILE!r}")
     n = int(data["offsets"].shape[0]) - 1
     try:
         meta = json.loads(str(data["meta"])) if "meta" in data else {}

@@ -20,18 +20,17 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import sys
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from sandwarp.atomic import atomic_dir, atomic_path, sigterm_as_exit
 from sandwarp.errors import SandwarpError
 from sandwarp.images import to_uint8
+from sandwarp.progress import progress_bar
 from sandwarp.splat import CUTOFF_SIGMA, TILE, PairCapacity, composite, splat_density
 from sandwarp.strokes import Strokes
 
@@ -449,8 +448,8 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
         png_dir = stack.enter_context(atomic_dir(frames_dir)) if frames_dir is not None else None
         sink = _Mp4Sink(tmp, fps, crf) if path.suffix.lower() == ".mp4" else _GifSink(tmp, fps)
         try:
-            bar = tqdm(frames, total=total, desc=f"video {path.name}", unit="frame", file=sys.stderr,
-                       disable=not progress, leave=False)
+            bar = progress_bar(frames, total=total, desc=f"video {path.name}", unit="frame",
+                               enabled=progress, leave=False)
             for i, frame in enumerate(bar):
                 frame = frame if frame.dtype == np.uint8 else to_uint8(frame)
                 sink.add(frame)

@@ -3,19 +3,46 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import sys
+import tempfile
 
 import torch
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING  # no greeting or per-module load lines
 _initialised = False
+NO_DRIVER_WARNING = "Could not find or load the NVIDIA CUDA driver"  # Warp's native line on CPU-only machines
+
+
+@contextlib.contextmanager
+def _native_stderr_without(phrase: str):
+    """Capture what native code writes to file descriptor 2 inside the block and pass it on,
+    less the lines containing ``phrase``."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as capture:
+        os.dup2(capture.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            capture.seek(0)
+            kept = [line for line in capture.read().decode(errors="replace").splitlines(keepends=True)
+                    if phrase not in line]
+            if kept:
+                sys.stderr.write("".join(kept))
+                sys.stderr.flush()
 
 
 def init_warp() -> None:
-    """Initialise Warp once, quietly."""
+    """Initialise Warp once, quietly: a machine without a GPU gets no warning about its absent
+    CUDA driver (asking for ``cuda`` there is answered by ``resolve_device``)."""
     global _initialised
     if not _initialised:
-        wp.init()
+        with _native_stderr_without(NO_DRIVER_WARNING):
+            wp.init()
         _initialised = True
 
 
@@ -26,7 +53,9 @@ def resolve_device(name: str = "auto") -> str:
         return "cuda:0" if wp.is_cuda_available() and torch.cuda.is_available() else "cpu"
     if name.startswith("cuda"):
         if not (wp.is_cuda_available() and torch.cuda.is_available()):
-            raise ValueError(f"device {name!r} was asked for but no CUDA GPU is visible")
+            why = "Warp could not load the NVIDIA CUDA driver" if wp.get_cuda_driver_version() is None \
+                else "no CUDA GPU is visible to Warp and torch"
+            raise ValueError(f"device {name!r} was asked for, but {why}")
         return name if ":" in name else "cuda:0"
     if name == "cpu":
         return "cpu"

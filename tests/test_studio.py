@@ -3,10 +3,9 @@
 import asyncio
 import json
 
+import aiohttp
 import numpy as np
 import pytest
-
-aiohttp = pytest.importorskip("aiohttp", reason="the studio needs aiohttp (pip install sandwarp[studio])")
 
 from sandwarp.cli.main import main  # noqa: E402
 from sandwarp.physics.config import SimConfig  # noqa: E402

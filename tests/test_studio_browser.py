@@ -10,7 +10,6 @@ import shutil
 import numpy as np
 import pytest
 
-pytest.importorskip("aiohttp", reason="the studio needs aiohttp (pip install sandwarp[studio])")
 sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package (pip install playwright)")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 if CHROMIUM is None:

@@ -11,7 +11,6 @@ from typing import Callable
 import numpy as np
 import torch
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
-from tqdm import tqdm
 
 from sandwarp.atomic import atomic_dir
 from sandwarp.errors import SandwarpError
@@ -22,6 +21,7 @@ from sandwarp.fit.init import SeedRegion
 from sandwarp.images import load_image, save_png
 from sandwarp.order import classify_and_order
 from sandwarp.plan import Plan, make_plan, save_plan, stroke_budget
+from sandwarp.progress import progress_bar
 from sandwarp.stylize import ABSORPTION, LIGHT_TABLE, StyleConfig, stylize
 from sandwarp.strokes import Strokes, coherent_fraction, save_strokes
 
@@ -52,8 +52,8 @@ def image_quality(reconstruction: np.ndarray, target: np.ndarray) -> dict:
 def run_fitter(fitter: Fitter, progress: bool = True, on_checkpoint: Callable[[Fitter], None] | None = None) -> None:
     """Iterate until ``config.iterations``: steps, topology passes, periodic checkpoints, a progress bar."""
     cfg = fitter.config
-    bar = tqdm(total=cfg.iterations, initial=fitter.iteration, disable=not progress, unit="it",
-               desc="fit", dynamic_ncols=True, leave=False)
+    bar = progress_bar(total=cfg.iterations, initial=fitter.iteration, enabled=progress, unit="it",
+                       desc="fit", leave=False)
     try:
         while fitter.iteration < cfg.iterations:
             rec = fitter.step()

@@ -13,12 +13,10 @@ from the empty table to the settled sand, whose last frame still reads as the pi
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
-from tqdm import tqdm
 
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
@@ -26,6 +24,7 @@ from sandwarp.physics.lift import lift_strokes
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.physics.render import beer_lambert, column_maps, footprint_sigma
 from sandwarp.physics.solver import MPMSolver
+from sandwarp.progress import progress_bar
 from sandwarp.strokes import Strokes
 
 CONTROL_DT = 0.005  # s between releases of waiting sand (a few CUDA-graph launches at fine grids)
@@ -100,8 +99,8 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     frame_times = np.linspace(0.0, total, frames)
     stops = np.union1d(frame_times, np.arange(0.0, total, CONTROL_DT))
     frame_set = set(frame_times.tolist())
-    bar = tqdm(total=round(total, 6), unit="s", desc="pour", file=sys.stderr, disable=not progress,
-               bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
+    bar = progress_bar(total=round(total, 6), unit="s", desc="pour", enabled=progress,
+                       bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
     try:
         for t in stops:
             solver.advance(float(t))

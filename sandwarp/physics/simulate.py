@@ -13,13 +13,11 @@ import contextlib
 import json
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from sandwarp.atomic import atomic_dir
 from sandwarp.errors import SandwarpError
@@ -29,6 +27,7 @@ from sandwarp.physics.edits import Action, Freeze, Pour, Smear, path_length, pat
 from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import beer_lambert, column_maps, footprint_sigma, render_views
 from sandwarp.physics.solver import MAX_CONTACTS, Contact, MPMSolver
+from sandwarp.progress import progress_bar
 
 SIM_FORMAT = "sandwarp.sim/1"
 CONTROL_DT = 0.005  # s: how often moving smears/pours are updated from the host
@@ -178,8 +177,8 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
     stops = sorted({round(t, 9) for t in frame_times + schedule.breakpoints() + schedule.control_times() + [seconds]
                     if t <= seconds})
     wall0 = time.time()
-    bar = tqdm(total=round(seconds, 6), unit="s", desc="simulate", file=sys.stderr, disable=not progress,
-               bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
+    bar = progress_bar(total=round(seconds, 6), unit="s", desc="simulate", enabled=progress,
+                       bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
 
     def report(t: float) -> None:
         bar.update(round(min(t, seconds), 6) - bar.n)

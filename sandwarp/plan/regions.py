@@ -3,7 +3,7 @@
 Offline stand-in for the paper's Director/Planner/Segmenter agents:
 
 1. a foreground score per SLIC superpixel from colour contrast to the image border (the
-   border is mostly background), spectral-residual saliency (``cv2.saliency``), sharpness
+   border is mostly background), spectral-residual saliency (numpy FFT), sharpness
    (in-focus subjects) and a centre prior;
 2. GrabCut seeded with that score gives the foreground; it is cleaned (holes filled, specks
    removed) and split into subjects (connected components); a foreground that differs from
@@ -28,6 +28,7 @@ from skimage.segmentation import slic
 
 from sandwarp.images import resize_long_side
 from sandwarp.plan.planfile import Plan, Region
+from sandwarp.plan.saliency import spectral_residual_saliency
 
 WORK_SIDE = 192
 MIN_SUBJECT_FRACTION = 0.01   # foreground components below this share of the image are dropped
@@ -62,10 +63,8 @@ def foreground_score(rgb: np.ndarray, n_segments: int = 200) -> np.ndarray:
     """
     h, w = rgb.shape[:2]
     bgr = (np.clip(rgb[..., ::-1], 0, 1) * 255).astype(np.uint8).copy()
-    ok, saliency = cv2.saliency.StaticSaliencySpectralResidual_create().computeSaliency(bgr)
-    saliency = cv2.GaussianBlur(saliency.astype(np.float32) if ok else np.zeros((h, w), np.float32),
-                                (0, 0), max(h, w) / 50)
     grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255.0
+    saliency = cv2.GaussianBlur(spectral_residual_saliency(grey), (0, 0), max(h, w) / 50)
     sharp = np.abs(cv2.Laplacian(cv2.GaussianBlur(grey, (0, 0), 1.0), cv2.CV_32F))
     sharp = cv2.GaussianBlur(sharp, (0, 0), max(h, w) / 40)
     seg = slic(rgb, n_segments=n_segments, compactness=10, start_label=0, channel_axis=-1)
