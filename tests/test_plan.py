@@ -12,7 +12,7 @@ from PIL import Image
 from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.images import resize_long_side
-from sandwarp.plan import Plan, Region, classify_strokes, load_plan, make_plan, review_plan, save_plan
+from sandwarp.plan import LAYER_NAMES, Plan, Region, classify_strokes, load_plan, make_plan, review_plan, save_plan
 from sandwarp.plan.review import container_of
 from sandwarp.plan.sam import refine_with_sam
 from sandwarp.strokes import Strokes
@@ -53,13 +53,16 @@ def test_plan_partitions_the_photo_back_to_front(plans, name):
     orders = [r.order for r in plan.ordered()]
     assert orders == list(range(len(plan.regions)))
     first = plan.ordered()[0]
-    assert first.layer == 0 and first.method == "fill"
-    subjects = [r for r in plan.regions if r.layer >= 1]
+    assert first.layer == 0 and first.layer_name == "backdrop" and first.method == "fill"
+    subjects = [r for r in plan.regions if not r.is_background]
     assert subjects, "a photograph with a clear subject has a subject region"
     assert sum(r.area for r in subjects) > 0.05 * h * w
     assert 2 <= len(plan.regions) <= 16
-    layers = [r.layer for r in plan.ordered()]
-    assert layers == sorted(layers), "background first, then subjects, then details"
+    names = [r.layer_name for r in plan.ordered()]
+    back = [n for n in names if n in ("backdrop", "ground")]
+    assert names[:len(back)] == sorted(back), "backdrop, then ground, before every subject"
+    assert names[len(back)] == "subject", "a subject's part comes before its details"
+    assert all(r.layer == LAYER_NAMES.index(r.layer_name) for r in plan.regions)
     assert plan.notes and any(n.startswith("reviewer") for n in plan.notes)
 
 
@@ -69,17 +72,17 @@ def test_synthetic_subject_found_and_featureless_image_has_none():
     image = np.ones((100, 120, 3), np.float32)
     image[disk] = [0.8, 0.2, 0.1]
     plan = make_plan(image)
-    subject = np.any([r.mask for r in plan.regions if r.layer >= 1], axis=0)
+    subject = np.any([r.mask for r in plan.regions if not r.is_background], axis=0)
     assert (subject & disk).sum() / (subject | disk).sum() > 0.9
-    assert len([r for r in plan.regions if r.layer == 1]) >= 2          # 24 % of the image: split
+    assert len([r for r in plan.regions if r.layer_name == "subject"]) >= 2          # 24 % of the image: split
     flat = make_plan(np.full((64, 64, 3), 0.5, np.float32))
-    assert [(r.label, r.layer) for r in flat.regions] == [("background", 0)]
+    assert [(r.label, r.layer_name) for r in flat.regions] == [("backdrop", "backdrop")]
     assert "no distinct subject" in flat.notes[0]
 
 
 def test_large_subject_is_split_into_parts(plans):
     _, plan = plans["coffee"]
-    parts = [r for r in plan.regions if r.layer == 1]
+    parts = [r for r in plan.regions if r.layer_name == "subject"]
     assert len(parts) >= 2
 
 

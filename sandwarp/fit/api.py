@@ -81,9 +81,9 @@ def fitter_strokes(fitter: Fitter, meta: dict) -> Strokes:
 
 
 def seed_regions(plan: Plan, photo: np.ndarray, n_strokes: int) -> list[SeedRegion]:
-    """The plan's regions as seed regions: strokes in proportion to area × detail; layer 0 = background."""
+    """The plan's regions as seed regions: strokes in proportion to area × detail; backdrop and ground regions get the background terms."""
     budget = stroke_budget(plan, n_strokes, photo)
-    return [SeedRegion(r.mask, budget[r.id], background=r.layer == 0, region=r.id) for r in plan.ordered()]
+    return [SeedRegion(r.mask, budget[r.id], background=r.is_background, region=r.id) for r in plan.ordered()]
 
 
 def fit_image(image_path: str | Path, out_dir: str | Path, config: FitConfig, device: str,

@@ -14,7 +14,7 @@ import numpy as np
 
 from sandwarp.plan.budget import background_mask, sample_in_region, stroke_budget
 from sandwarp.plan.classify import classify_strokes
-from sandwarp.plan.planfile import METHODS, PLAN_FORMAT, Plan, Region, load_plan, save_plan
+from sandwarp.plan.planfile import LAYER_NAMES, METHODS, PLAN_FORMAT, Plan, Region, load_plan, save_plan
 from sandwarp.plan.regions import decompose
 from sandwarp.plan.review import review_plan
 from sandwarp.plan.sam import refine_with_sam
@@ -38,6 +38,6 @@ def make_plan(image: np.ndarray, sam_checkpoint: str | Path | None = None, sam_d
     return review_plan(plan, min_area_fraction=min_area_fraction)
 
 
-__all__ = ["METHODS", "PLAN_FORMAT", "Plan", "Region", "background_mask", "classify_strokes", "decompose",
+__all__ = ["LAYER_NAMES", "METHODS", "PLAN_FORMAT", "Plan", "Region", "background_mask", "classify_strokes", "decompose",
            "load_plan", "make_plan", "refine_with_sam", "review_plan", "sample_in_region", "save_plan",
            "stroke_budget"]

@@ -60,9 +60,9 @@ def sample_in_region(plan: Plan, region_id: int, n: int, rng: np.random.Generato
 
 
 def background_mask(plan: Plan) -> np.ndarray:
-    """(H, W) bool: pixels of layer-0 (background) regions — where the region-aware scale term applies."""
+    """(H, W) bool: pixels of backdrop and ground regions — where the region-aware scale term applies."""
     out = np.zeros((plan.height, plan.width), bool)
     for r in plan.regions:
-        if r.layer == 0:
+        if r.is_background:
             out |= r.mask
     return out

@@ -1,8 +1,9 @@
 """The plan (``plan.json`` + ``masks/*.png`` + ``preview.png``, format ``sandwarp.plan/1``; see DESIGN.md, Files).
 
 A plan is a handful of semantic regions, each a boolean mask over the image with a label, a
-layer (0 = background, increasing toward the viewer and finer detail), a painting method and
-a drawing rank ``order`` (0 first).  Anything may write one (this package's planner, a hand,
+layer (0 = background, increasing toward the viewer and finer detail) with its name (one of
+``LAYER_NAMES``: backdrop, ground, subject, detail, drawn in that order), a painting method
+and a drawing rank ``order`` (0 first).  Anything may write one (this package's planner, a hand,
 an LLM with SAM); ``load_plan`` checks it strictly.
 """
 
@@ -23,6 +24,16 @@ from sandwarp.errors import SandwarpError
 
 PLAN_FORMAT = "sandwarp.plan/1"
 METHODS = ("fill", "contour", "detail")  # broad fill, outline-led contour, fine detail
+LAYER_NAMES = ("backdrop", "ground", "subject", "detail")  # back to front
+BACKGROUND_LAYERS = ("backdrop", "ground")
+
+
+def default_layer_name(layer: int, method: str) -> str:
+    """The layer name of a region that gives none (plans written before names existed): detail
+    regions are details, layer 0 is the backdrop, anything else a subject."""
+    if method == "detail":
+        return "detail"
+    return "backdrop" if layer == 0 else "subject"
 PLAN_FILE = "plan.json"
 
 
@@ -37,6 +48,7 @@ class Region:
         order: drawing rank of the region, 0 first (unique within a plan).
         method: one of ``METHODS``: "fill" (broad sand fill), "contour" (outline-led), "detail".
         mask: (H, W) bool, the region's pixels at the plan's size.
+        layer_name: one of ``LAYER_NAMES`` (default: ``default_layer_name(layer, method)``).
     """
 
     id: int
@@ -45,6 +57,16 @@ class Region:
     order: int
     method: str
     mask: np.ndarray
+    layer_name: str = ""
+
+    def __post_init__(self):
+        if not self.layer_name:
+            self.layer_name = default_layer_name(self.layer, self.method)
+
+    @property
+    def is_background(self) -> bool:
+        """Backdrop or ground: the regions drawn before every subject."""
+        return self.layer_name in BACKGROUND_LAYERS
 
     @property
     def area(self) -> int:
@@ -131,7 +153,8 @@ def plan_json(plan: Plan, mask_paths: dict[int, str]) -> dict:
         "width": int(plan.width),
         "height": int(plan.height),
         "regions": [
-            {"id": int(r.id), "label": r.label, "layer": int(r.layer), "order": int(r.order),
+            {"id": int(r.id), "label": r.label, "layer": int(r.layer), "layer_name": r.layer_name,
+             "order": int(r.order),
              "method": r.method, "mask": mask_paths[r.id], "bbox": r.bbox, "area": r.area}
             for r in plan.ordered()
         ],
@@ -194,6 +217,9 @@ def check_plan(plan: Plan) -> None:
             raise SandwarpError(f"plan: region {r.id} has method {r.method!r}; use one of {', '.join(METHODS)}")
         if r.layer < 0:
             raise SandwarpError(f"plan: region {r.id} has negative layer {r.layer}")
+        if r.layer_name not in LAYER_NAMES:
+            raise SandwarpError(f"plan: region {r.id} has layer name {r.layer_name[:40]!r}; "
+                                f"use one of {', '.join(LAYER_NAMES)}")
         if r.mask.shape != (plan.height, plan.width):
             raise SandwarpError(f"plan: region {r.id} mask is {r.mask.shape[1]}x{r.mask.shape[0]}, "
                                 f"the plan is {plan.width}x{plan.height}")
@@ -209,7 +235,8 @@ def _palette(n: int) -> np.ndarray:
 
 
 def preview_image(plan: Plan, image: np.ndarray | None = None, min_side: int = 384) -> np.ndarray:
-    """(h, w, 3) uint8: regions coloured and numbered 1, 2, … in drawing order (over ``image`` if given)."""
+    """(h, w, 3) uint8: regions coloured, numbered 1, 2, … in drawing order and named by layer
+    (over ``image`` if given)."""
     scale = max(1, int(np.ceil(min_side / max(plan.height, plan.width))))
     h, w = plan.height * scale, plan.width * scale
     canvas = np.full((h, w, 3), 255, dtype=np.float32)
@@ -230,11 +257,12 @@ def preview_image(plan: Plan, image: np.ndarray | None = None, min_side: int = 3
     for rank, m in enumerate(big):
         dist = cv2.distanceTransform(np.pad(m, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
         y, x = np.unravel_index(int(np.argmax(dist)), dist.shape)
-        text = str(rank + 1)
-        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 2)
-        org = (int(x - tw / 2), int(y + th / 2))
-        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, font_scale, (255, 255, 255), 4, cv2.LINE_AA)
-        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, font_scale, (0, 0, 0), 2, cv2.LINE_AA)
+        for line, (text, size) in enumerate(((str(rank + 1), font_scale),
+                                             (ordered[rank].layer_name, 0.6 * font_scale))):
+            (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, size, 2)
+            org = (int(x - tw / 2), int(y + th / 2 + line * 1.6 * th))
+            cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, size, (255, 255, 255), 4, cv2.LINE_AA)
+            cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, size, (0, 0, 0), 2, cv2.LINE_AA)
     return out
 
 
@@ -312,9 +340,10 @@ def load_plan(path: str | os.PathLike, height: int | None = None, width: int | N
                                 f"the plan says {plan_w}x{plan_h}")
         if not mask.any():
             raise SandwarpError(f"{where}: mask {mask_rel} is empty")
+        layer_name = _field(entry, "layer_name", str, where) if "layer_name" in entry else ""
         regions.append(Region(id=rid, label=str(_field(entry, "label", str, where)),
                               layer=_field(entry, "layer", int, where), order=_field(entry, "order", int, where),
-                              method=_field(entry, "method", str, where), mask=mask))
+                              method=_field(entry, "method", str, where), mask=mask, layer_name=layer_name))
     plan = Plan(height=plan_h, width=plan_w, regions=regions, notes=[str(n) for n in notes],
                 meta=doc.get("meta", {}) if isinstance(doc.get("meta", {}), dict) else {})
     check_plan(plan)

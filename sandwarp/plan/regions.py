@@ -27,7 +27,8 @@ from skimage.filters import threshold_otsu
 from skimage.segmentation import slic
 
 from sandwarp.images import resize_long_side
-from sandwarp.plan.planfile import Plan, Region
+from sandwarp.plan.depth import Bands, analyse_bands, figure_mask, is_ground_band
+from sandwarp.plan.planfile import BACKGROUND_LAYERS, LAYER_NAMES, Plan, Region
 from sandwarp.plan.saliency import spectral_residual_saliency
 
 WORK_SIDE = 192
@@ -97,31 +98,47 @@ def _clean(mask: np.ndarray, min_fraction: float) -> np.ndarray:
     return np.isin(lab, keep)
 
 
-def segment_foreground(rgb: np.ndarray, grabcut_iterations: int = 5) -> np.ndarray:
-    """(H, W) bool foreground: GrabCut seeded by ``foreground_score``.
+def segment_foreground(rgb: np.ndarray, bands: Bands | None = None, grabcut_iterations: int = 5) -> np.ndarray:
+    """(H, W) bool foreground: GrabCut seeded by the depth cues, else by ``foreground_score``.
 
-    Seeds: probable foreground above the midpoint of Otsu's threshold and the median score;
-    sure background on a 3 % border ring where the score is below half that. GrabCut's result
-    is kept when its area is within 0.35–3× the seed's, else the seed is used.
+    With ``bands`` whose figure cue finds figures (what stands out of the backdrop and ground
+    bands, see ``depth``), those seed GrabCut as probable foreground, and pixels their band
+    explains well (deviation < 1) are sure background. Otherwise the seed is the score above
+    the midpoint of Otsu's threshold and the median, with sure background on a 3 % border
+    ring where the score is below half that. GrabCut's result is kept when its area is within
+    0.35–3× the seed's, else the seed is used. Components that are ground bands (across the
+    frame's width, resting on its lower border) are no foreground.
     """
     score = foreground_score(rgb)
-    thr = 0.5 * (float(threshold_otsu(score)) + float(np.median(score)))
-    seed = score > thr
+    figure = figure_mask(bands) if bands is not None else np.zeros(score.shape, bool)
     gc = np.full(score.shape, cv2.GC_PR_BGD, np.uint8)
+    if figure.any():
+        seed = figure
+        gc[(bands.deviation < 1.0) & ~cv2.dilate(figure.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)] \
+            = cv2.GC_BGD
+    else:
+        thr = 0.5 * (float(threshold_otsu(score)) + float(np.median(score)))
+        seed = score > thr
+        b = max(2, round(0.03 * max(score.shape)))
+        ring = np.zeros(score.shape, bool)
+        ring[:b], ring[-b:], ring[:, :b], ring[:, -b:] = True, True, True, True
+        gc[ring & (score < 0.5 * thr)] = cv2.GC_BGD
     gc[seed] = cv2.GC_PR_FGD
-    b = max(2, round(0.03 * max(score.shape)))
-    ring = np.zeros(score.shape, bool)
-    ring[:b], ring[-b:], ring[:, :b], ring[:, -b:] = True, True, True, True
-    gc[ring & (score < 0.5 * thr)] = cv2.GC_BGD
     fg = seed
     if seed.any() and not seed.all():
         bgr = (np.clip(rgb[..., ::-1], 0, 1) * 255).astype(np.uint8).copy()
         bg_model, fg_model = np.zeros((1, 65)), np.zeros((1, 65))
+        cv2.setRNGSeed(0)  # GrabCut's k-means starts from OpenCV's global RNG: plan the same image alike
         cv2.grabCut(bgr, gc, None, bg_model, fg_model, grabcut_iterations, cv2.GC_INIT_WITH_MASK)
         cut = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
         if 0.35 < cut.sum() / seed.sum() < 3.0:
             fg = cut
-    return _clean(fg, MIN_SUBJECT_FRACTION)
+    fg = _clean(fg, MIN_SUBJECT_FRACTION)
+    comps, n = ndimage.label(fg)
+    for c in range(1, n + 1):
+        if is_ground_band(comps == c):
+            fg[comps == c] = False
+    return fg
 
 
 def merge_superpixels(rgb: np.ndarray, mask: np.ndarray, target: int, n_segments: int,
@@ -244,9 +261,48 @@ def _position_word(cy: float, cx: float) -> str:
     return f"{vertical} {horizontal}".strip()
 
 
+def _background_groups(rgb: np.ndarray, background: np.ndarray, bands: Bands,
+                       max_background: int) -> list[tuple[np.ndarray, str]]:
+    """The background cut into a few groups, each named ``backdrop`` or ``ground``.
+
+    With a horizon, the part above it is the backdrop and the part below it the ground, each
+    merged into its own groups; without one, a group that is a ground band (across the width,
+    on the lower border, flat-topped) and not the whole background is ground, the rest backdrop.
+    """
+    h, w = background.shape
+    if bands.horizon is not None:
+        below = bands.ground((h, w))
+        parts = [(background & ~below, "backdrop"), (background & below, "ground")]
+    else:
+        parts = [(background, None)]
+    groups = []
+    for mask, name in parts:
+        if not mask.any():
+            continue
+        share = max(1, round(max_background * mask.sum() / max(background.sum(), 1)))
+        labels = merge_superpixels(rgb, mask, share, n_segments=120, position_weight=60.0)
+        for g in range(int(labels.max()) + 1):
+            gm = labels == g
+            if not gm.any():
+                continue
+            kind = name or ("ground" if is_ground_band(gm) and gm.sum() < 0.9 * background.sum() else "backdrop")
+            groups.append((gm, kind))
+    return groups
+
+
+def _part_of(detail: np.ndarray, parts: list[np.ndarray]) -> int:
+    """Index of the part a detail blob belongs to: the one holding most of it, or bordering it most."""
+    grown = cv2.dilate(detail.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    return int(np.argmax([(grown & p).sum() for p in parts]))
+
+
 def decompose(image: np.ndarray, max_background: int = 3, max_subjects: int = 3, max_parts: int = 4,
               max_details: int = 3, work_side: int = WORK_SIDE) -> Plan:
     """The unreviewed classical plan of an (H, W, 3) float [0, 1] image (see the module docstring).
+
+    Layers, drawn in this order: 0 backdrop (top to bottom), 1 ground, then every subject from
+    the farthest (its base highest in the frame) to the nearest, each as its parts (layer 2,
+    top to bottom) with each part's details (layer 3) right after that part.
 
     Returns a Plan at the image's size whose regions partition it.
     """
@@ -255,7 +311,8 @@ def decompose(image: np.ndarray, max_background: int = 3, max_subjects: int = 3,
     if max(height, width) > work_side:
         rgb = resize_long_side(rgb, work_side)
     h, w = rgb.shape[:2]
-    fg = segment_foreground(rgb)
+    bands = analyse_bands(rgb)
+    fg = segment_foreground(rgb, bands)
     comps, n_comp = ndimage.label(fg)
     sizes = np.bincount(comps.ravel())[1:] if n_comp else np.zeros(0)
     subjects = [int(c) + 1 for c in np.argsort(-sizes)[:max_subjects]]
@@ -265,68 +322,65 @@ def decompose(image: np.ndarray, max_background: int = 3, max_subjects: int = 3,
         subjects = []
 
     labels = np.full((h, w), -1, np.int32)
-    specs = []  # (layer, group, cy, cx, label, method) per region index
+    specs = []  # (label, layer name, method) per region index, in drawing order
 
-    def add(mask: np.ndarray, layer: int, group: int, label: str, method: str) -> None:
-        ys, xs = np.nonzero(mask)
-        labels[mask] = len(specs)
-        specs.append((layer, group, float(ys.mean()) / h, float(xs.mean()) / w, label, method))
+    def add(mask: np.ndarray, label: str, layer_name: str, method: str) -> None:
+        labels[mask & (labels < 0)] = len(specs)
+        specs.append((label, layer_name, method))
 
-    bg_groups = merge_superpixels(rgb, ~fg, max_background, n_segments=120, position_weight=60.0)
-    n_bg = int(bg_groups.max()) + 1
-    for g in range(n_bg):
-        add(bg_groups == g, 0, 0, "background", "fill")
+    groups = _background_groups(rgb, ~fg, bands, max_background)
+    for kind in BACKGROUND_LAYERS:  # backdrop, then ground; each top to bottom
+        mine = sorted((m for m, k in groups if k == kind), key=lambda m: np.nonzero(m)[0].mean())
+        for m in mine:
+            add(m, kind, kind, "fill")
 
     details = detail_mask(rgb, fg, max_details)
-    for s_rank, comp in enumerate(subjects):
-        sub = (comps == comp) & (details < 0)
+    base = {c: np.nonzero(comps == c)[0].max() for c in subjects}
+    for s_rank, comp in enumerate(sorted(subjects, key=lambda c: base[c])):
+        body = comps == comp
+        sub = body & (details < 0)
         if not sub.any():
             continue
         name = "subject" if len(subjects) == 1 else f"subject {s_rank + 1}"
         share = sub.sum() / sub.size
+        parts = [sub]
         if share >= SPLIT_FRACTION and max_parts > 1:
             target = int(np.clip(round(share / PART_FRACTION), 2, max_parts))
-            parts = merge_superpixels(rgb, sub, target, n_segments=60, position_weight=150.0,
-                                     merge_similar=False)
-            ys, xs = np.nonzero(sub)
-            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-            for p in range(int(parts.max()) + 1):
-                pm = parts == p
-                py, px = np.nonzero(pm)
-                word = _position_word((py.mean() - y0) / (y1 - y0), (px.mean() - x0) / (x1 - x0))
-                add(pm, 1, s_rank + 1, f"{name} ({word})", "contour")
-        else:
-            add(sub, 1, s_rank + 1, name, "contour")
-    for d in range(int(details.max()) + 1):
-        dm = details == d
-        ys, xs = np.nonzero(dm)
-        add(dm, 2, 99, f"detail ({_position_word(ys.mean() / h, xs.mean() / w)})", "detail")
+            cut = merge_superpixels(rgb, sub, target, n_segments=60, position_weight=150.0, merge_similar=False)
+            parts = sorted((cut == p for p in range(int(cut.max()) + 1) if (cut == p).any()),
+                           key=lambda m: np.nonzero(m)[0].mean())
+        blobs = [details == d for d in range(int(details.max()) + 1) if ((details == d) & body).any()]
+        owner = [_part_of(b, parts) for b in blobs]
+        ys, xs = np.nonzero(sub)
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        for p, pm in enumerate(parts):
+            py, px = np.nonzero(pm)
+            word = _position_word((py.mean() - y0) / (y1 - y0), (px.mean() - x0) / (x1 - x0))
+            add(pm, f"{name} ({word})" if len(parts) > 1 else name, "subject", "contour")
+            for b, blob in enumerate(blobs):
+                if owner[b] == p:
+                    dy, dx = np.nonzero(blob)
+                    add(blob, f"detail ({_position_word(dy.mean() / h, dx.mean() / w)})", "detail", "detail")
 
     full = _resample_labels(labels, len(specs), height, width)
-    rank = sorted(range(len(specs)), key=lambda i: (specs[i][0], specs[i][1], specs[i][2]))
-    regions, seen = [], {}
-    for order, i in enumerate(rank):
-        layer, _group, _cy, _cx, label, method = specs[i]
+    regions, counts = [], {}
+    for i, (label, layer_name, method) in enumerate(specs):
         mask = full == i
         if not mask.any():
             continue
-        if layer != 1:  # number backgrounds and details in drawing order
-            seen[layer] = seen.get(layer, 0) + 1
-            many = sum(s[0] == layer for s in specs) > 1
-            label = label.replace("background", f"background {seen[layer]}" if many else "background")
-            label = label.replace("detail", f"detail {seen[layer]}")
-        twins = sum(r.label == label or r.label.startswith(label + " #") for r in regions)
-        regions.append(Region(id=i, label=f"{label} #{twins + 1}" if twins else label, layer=layer,
-                              order=order, method=method, mask=mask))
-    if not subjects:
-        notes_subject = "no distinct subject found"
-    else:
-        notes_subject = f"foreground {fg.mean():.0%} of the image in {len(subjects)} subject(s)"
-    notes = [f"planner: {notes_subject}; "
-             f"{n_bg} background, {sum(s[0] == 1 for s in specs)} subject, "
-             f"{sum(s[0] == 2 for s in specs)} detail region(s)"]
+        counts[label] = counts.get(label, 0) + 1
+        numbered = label if sum(s[0] == label for s in specs) == 1 else f"{label} {counts[label]}"
+        regions.append(Region(id=i, label=numbered, layer=LAYER_NAMES.index(layer_name), order=len(regions),
+                              method=method, mask=mask, layer_name=layer_name))
+    kinds = [s[1] for s in specs]
+    horizon = f"horizon at {bands.horizon / h:.0%} of the height" if bands.horizon is not None else "no horizon"
+    found = (f"foreground {fg.mean():.0%} of the image in {len(subjects)} subject(s)" if subjects
+             else "no distinct subject found")
+    notes = [f"planner: {found}; {horizon}; " + ", ".join(f"{kinds.count(k)} {k}" for k in LAYER_NAMES)
+             + " region(s)"]
     return Plan(height=height, width=width, regions=regions, notes=notes,
-                meta={"planner": "classical", "work_size": [h, w]})
+                meta={"planner": "classical-depth", "work_size": [h, w], "horizon_row":
+                      None if bands.horizon is None else round(bands.horizon * height / h)})
 
 
 def _resample_labels(labels: np.ndarray, n: int, height: int, width: int) -> np.ndarray:

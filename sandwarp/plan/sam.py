@@ -80,7 +80,7 @@ def refine_with_sam(image: np.ndarray, plan: Plan, checkpoint: str | Path,
     predictor.set_image(to_uint8(image[..., :3]))
     regions, refined = [], 0
     for r in plan.regions:
-        if r.layer == 0:
+        if r.is_background:
             regions.append(r)
             continue
         x, y = _innermost_point(r.mask)
