@@ -1,11 +1,15 @@
 """Drawing order (METHOD §6): regions in plan order, coarse before fine, the hand moving on.
 
-1. Groups: strokes of a plan region are drawn when the plan draws that region (its ``order``);
-   strokes with region −1 are grouped by layer and drawn right after the last planned region
-   of the same or a lower layer.  Without a plan, groups are sorted by (layer, region id).
-2. Inside a group, strokes are cut into coarse-to-fine bands by size (the geometric-mean σ,
+1. Groups: strokes of a plan region are drawn when the plan draws that region (its ``order``:
+   backdrop, ground, then each subject's parts, each followed by its details); strokes with
+   region −1 are grouped by layer and drawn right after the last planned region of the same or
+   a lower layer.  Without a plan, groups are sorted by (layer, region id).
+2. A region drawn by its contour (``method == "contour"``: subject parts) starts with its
+   silhouette: the strokes near the region's edge, traced once around it (clockwise from the
+   top), then its mass.
+3. The rest of a group is cut into coarse-to-fine bands by size (the geometric-mean σ,
    √(σ_x σ_y), in px): broad strokes first.
-3. Inside a band, the hand sweeps top to bottom in horizontal strips, and inside a strip it
+4. Inside a band, the hand sweeps top to bottom in horizontal strips, and inside a strip it
    moves from the pen's position (the end of the last stroke; the top-left corner at first)
    to the nearest start of a stroke not drawn yet, so it moves on to a neighbour instead of
    jumping across the canvas.
@@ -16,6 +20,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from scipy import ndimage
 
 from sandwarp.errors import SandwarpError
 from sandwarp.strokes import Strokes
@@ -23,6 +28,7 @@ from sandwarp.strokes import Strokes
 MAX_STRIPS = 12          # at most this many top-to-bottom strips per band
 STROKES_PER_BAND = 12   # a group gets one size band per this many strokes …
 MAX_BANDS = 3           # … up to this many
+OUTLINE_REACH = 0.03    # silhouette strokes lie within this share of the image diagonal of the edge
 
 
 def stroke_size(strokes: Strokes) -> np.ndarray:
@@ -76,6 +82,41 @@ def size_bands(size: np.ndarray) -> np.ndarray:
     return dense.reshape(-1)
 
 
+def stroke_centres(strokes: Strokes) -> np.ndarray:
+    """(N, 2) mean kernel centre of every stroke, px."""
+    counts = np.maximum(np.diff(strokes.offsets), 1).astype(np.float64)
+    return np.add.reduceat(strokes.means.astype(np.float64), strokes.offsets[:-1].astype(np.int64), axis=0) \
+        / counts[:, None]
+
+
+def silhouette(centres: np.ndarray, size: np.ndarray, mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Split strokes of a contour region into (silhouette, mass) index arrays.
+
+    Args:
+        centres: (n, 2) stroke centres, px of the strokes' image.
+        size: (n,) stroke breadth (geometric-mean σ), px of the strokes' image.
+        mask: (H, W) bool region mask at the plan's size.
+        scale: plan px per strokes' px.
+
+    A stroke is on the silhouette when its centre lies within max(OUTLINE_REACH × diagonal,
+    its breadth) of the region's edge (the image border is no edge); the silhouette is ordered
+    by angle around the region's centre, clockwise from the top.
+    """
+    h, w = mask.shape
+    inside = np.pad(mask, 1, mode="edge")
+    depth = ndimage.distance_transform_edt(inside)[1:-1, 1:-1]
+    p = centres * scale
+    ix = np.clip(np.floor(p[:, 0]).astype(np.int64), 0, w - 1)
+    iy = np.clip(np.floor(p[:, 1]).astype(np.int64), 0, h - 1)
+    reach = np.maximum(OUTLINE_REACH * np.hypot(h, w), size * scale)
+    edge = depth[iy, ix] <= reach
+    ys, xs = np.nonzero(mask)
+    cy, cx = (ys.mean(), xs.mean()) if len(ys) else (h / 2, w / 2)
+    angle = np.mod(np.arctan2(p[:, 0] - cx, cy - p[:, 1]), 2 * np.pi)  # 0 at the top, clockwise
+    outline = np.flatnonzero(edge)
+    return outline[np.argsort(angle[outline], kind="stable")], np.flatnonzero(~edge)
+
+
 def chain(starts: np.ndarray, ends: np.ndarray, pen: np.ndarray) -> np.ndarray:
     """Sweep-and-chain sequence of strokes given (n, 2) starts and ends, from ``pen``; returns indices.
 
@@ -119,10 +160,21 @@ def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:
     keys = group_keys(strokes, plan)
     size = stroke_size(strokes)
     starts, ends = stroke_ends(strokes)
+    contours = {} if plan is None else {r.order: r for r in plan.regions if r.method == "contour"}
+    centres = stroke_centres(strokes) if contours else None
     pen = np.zeros(2)
     sequence = []
     for key in np.unique(keys):
         members = np.flatnonzero(keys == key)
+        if key in contours:
+            outline, mass = silhouette(centres[members], size[members], contours[key].mask,
+                                       plan.width / strokes.width)
+            if len(outline):
+                sequence.append(members[outline])
+                pen = ends[members[outline[-1]]]
+            members = members[mass]
+            if not len(members):
+                continue
         bands = size_bands(size[members])
         for b in range(int(bands.max()) + 1):
             idx = members[bands == b]

@@ -7,7 +7,7 @@ from scipy.stats import spearmanr
 
 from sandwarp.errors import SandwarpError
 from sandwarp.images import resize_long_side
-from sandwarp.order import drawing_order, order_strokes, stroke_ends, stroke_size, travel
+from sandwarp.order import drawing_order, order_strokes, silhouette, stroke_centres, stroke_ends, stroke_size, travel
 from sandwarp.plan import Plan, Region, classify_strokes, make_plan
 from sandwarp.strokes import Strokes
 
@@ -85,10 +85,24 @@ def test_coarse_before_fine_within_a_region():
     s = classified(random_strokes(n=400, seed=5), plan)
     order = drawing_order(s, plan)
     size = stroke_size(s)
-    for rid in (0, 1):
-        members = s.region == rid
+    outline, mass = silhouette(stroke_centres(s)[s.region == 1], size[s.region == 1], plan.region(1).mask, 1.0)
+    for rid, members in ((0, np.flatnonzero(s.region == 0)), (1, np.flatnonzero(s.region == 1)[mass])):
         rho, _ = spearmanr(order[members], 1.0 / size[members])
         assert rho > 0.5, f"region {rid}: rank correlation {rho:.2f}"
+
+
+def test_a_contour_region_starts_with_its_silhouette_traced_around():
+    plan = two_region_plan()
+    s = classified(random_strokes(n=400, seed=5), plan)
+    order = drawing_order(s, plan)
+    members = np.flatnonzero(s.region == 1)
+    centres = stroke_centres(s)[members]
+    outline, mass = silhouette(centres, stroke_size(s)[members], plan.region(1).mask, 1.0)
+    assert len(outline) >= 10 and len(mass) >= 10
+    assert order[members[outline]].max() < order[members[mass]].min()
+    assert np.array_equal(np.argsort(order[members[outline]]), np.arange(len(outline)))  # traced in angle order
+    depth = np.array([plan.region(1).mask[int(y), int(x)] for x, y in centres[outline]])
+    assert depth.mean() > 0.5  # silhouette strokes lie on the region's edge, mostly inside
 
 
 def test_chaining_reduces_travel_versus_random():
