@@ -214,8 +214,9 @@ def analyse_bands(rgb: np.ndarray) -> Bands:
 
 
 def spans_width(mask: np.ndarray, share: float = BAND_SPAN) -> bool:
-    """Whether ``mask`` covers at least ``share`` of the image's columns (a band, not a figure)."""
-    return bool(mask.any(axis=0).mean() >= share)
+    """Whether ``mask`` runs from the left to the right border and covers at least ``share`` of
+    the image's columns (a band, not a figure)."""
+    return bool(mask[:, 0].any() and mask[:, -1].any() and mask.any(axis=0).mean() >= share)
 
 
 def is_ground_band(mask: np.ndarray) -> bool:
