@@ -5,6 +5,8 @@
 * ``process``: ``distance_curve`` (per-frame distance to the last frame), ``ddc``.
 * ``perceptual``: ``load_lpips``/``LPIPS`` and ``load_inception``/``InceptionFeatures``, ``fid``,
   ``patch_fid`` (network code in plain torch, user-given weights).
+* ``order_quality``: how artist-like a drawing order is on scenes with known subject masks
+  (background first, coarse to fine, sweeps, needles).
 * ``evaluate``: ``score_image`` (one image vs its target) and ``evaluate_process``, everything
   ``sandwarp evaluate`` reports.
 """
