@@ -1,4 +1,4 @@
-"""How a sand artist's drawing order looks, in numbers : back before front, coarse
+"""How a sand artist's drawing order looks, in numbers: back before front, coarse
 before fine, broad sweeps in the background.
 
 Every function takes a ``sandwarp.strokes.Strokes`` (N strokes, P kernels; ``means`` (P, 2) x, y
