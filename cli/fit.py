@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from sandwarp.cli.options import device_and_preset, echo_outputs, fit_config_from_options, fit_options, writable_dir
+from sandwarp.cli.options import (check_fit_image, device_and_preset, echo_outputs, fit_config_from_options,
+                                  fit_options, writable_dir)
 from sandwarp.fit.api import fit_image
 from sandwarp.plan import load_plan
 
@@ -25,10 +26,11 @@ def fit(image, out_dir, plan_path, preset, iterations, strokes, points, size, de
     writable_dir(out_dir)
     if plan_path is not None and no_plan:
         raise click.UsageError("--plan and --no-plan exclude each other")
-    plan = load_plan(plan_path) if plan_path is not None else (None if no_plan else "auto")
     device, preset = device_and_preset(device, preset)
     config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
                                      additive, no_stroke_merge, no_stroke_split, cuda_graph)
+    check_fit_image(image, config, device)  # the image's size at the fit size first, and a slow fit said
+    plan = load_plan(plan_path) if plan_path is not None else (None if no_plan else "auto")
     try:
         result = fit_image(image, out_dir, config, device, plan=plan, resume=resume)
     except KeyboardInterrupt:

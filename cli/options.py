@@ -64,6 +64,42 @@ def fit_config_from_options(preset: str, iterations, strokes, points, size, seed
                    cuda_graph=cuda_graph)
 
 
+# One fit iteration on the CPU, measured on a 2-core development machine (preview preset, 4,800
+# kernels, 85x128 to 300x451 px): about 0.59 µs per pixel plus 3.4 µs per kernel.
+CPU_SECONDS_PER_PIXEL = 0.59e-6
+CPU_SECONDS_PER_KERNEL = 3.4e-6
+SLOW_FIT_SECONDS = 600.0  # warn before a fit expected to take longer than this
+
+
+def fit_seconds_estimate(fit_width: int, fit_height: int, config) -> float:
+    """Rough wall time (s) of a CPU fit of ``config`` at fit_width × fit_height px."""
+    per_iteration = (fit_width * fit_height * CPU_SECONDS_PER_PIXEL
+                     + config.strokes * config.points * CPU_SECONDS_PER_KERNEL)
+    return per_iteration * config.iterations
+
+
+def _duration(seconds: float) -> str:
+    if seconds >= 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 60:.0f} min" if seconds >= 60 else f"{seconds:.0f} s"
+
+
+def check_fit_image(image, config, device: str) -> None:
+    """Refuse a bad IMAGE from its header alone (missing, not an image, too small at the fit size, too
+    large), and on the CPU warn, before starting, when the fit will take long."""
+    from sandwarp.images import image_header, resized_size
+
+    width, height = image_header(image, config.size)
+    fw, fh = resized_size(width, height, config.size)
+    if device != "cpu":
+        return
+    estimate = fit_seconds_estimate(fw, fh, config)
+    if estimate > SLOW_FIT_SECONDS:
+        click.secho(f"warning: a fit at {fw}x{fh} px with {config.iterations:,} iterations takes about "
+                    f"{_duration(estimate)} on this CPU (a rough estimate); a smaller --size or --iterations, or a "
+                    f"GPU (--device cuda), is faster. Ctrl-C keeps a checkpoint for --resume.", fg="yellow", err=True)
+
+
 def writable_dir(path) -> None:
     """Refuse an output folder that cannot be created or written, before any work.
 

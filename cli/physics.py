@@ -10,11 +10,13 @@ import click
 from sandwarp.cli.options import echo_outputs, writable_dir
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.edits import load_edits
-from sandwarp.physics.lift import lift_strokes
+from sandwarp.physics.edits import MAX_TIME, load_edits
+from sandwarp.physics.lift import check_lift_memory, lift_strokes
 from sandwarp.physics.material import SandMaterial
-from sandwarp.physics.particles import load_particles, save_particles
+from sandwarp.physics.particles import load_particles, particles_header, save_particles
+from sandwarp.physics.simulate import MAX_FPS, MAX_FRAMES, pour_particle_count
 from sandwarp.physics.simulate import simulate as run_simulation
+from sandwarp.physics.solver import check_solver_memory
 from sandwarp.strokes import load_strokes
 from sandwarp.warp_bridge import resolve_device
 
@@ -51,7 +53,8 @@ def _device(name: str) -> str:
 @click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="particles.npz to write.")
 @click.option("--budget", type=click.IntRange(1, 200_000_000), default=250_000, show_default=True,
-              help="Most particles to make (simulation cost grows with it: ~20k suits a CPU, 1M a GPU).")
+              help="Most particles to make (simulation cost grows with it: ~20k suits a CPU, 1M a GPU; a budget "
+                   "beyond the available memory, ~450 bytes a particle, is refused).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
 @click.option("--canvas-width", type=float, default=0.3, show_default=True, help="Width of the picture on the table, m.")
 @click.option("--thickness", type=float, default=1e-3, show_default=True,
@@ -59,6 +62,7 @@ def _device(name: str) -> str:
 @_material_options
 def lift(strokes_path, out_path, budget, seed, canvas_width, thickness, **material):
     """Lift fitted STROKES to 3D sand particles at rest on the light table."""
+    check_lift_memory(budget)  # before anything is read: "lifting to N particles needs … (lower --budget)"
     strokes = load_strokes(strokes_path)
     writable_dir(out_path.parent if str(out_path.parent) else Path("."))
     mat = SandMaterial(**_overrides(**material))
@@ -77,25 +81,40 @@ def lift(strokes_path, out_path, budget, seed, canvas_width, thickness, **materi
               help="SIM_DIR: final.npz, final.png, oblique.png, frames/, sim.json.")
 @click.option("--edits", "edits_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="edits.json (sandwarp.edits/1): timed smears, pours and freezes.")
-@click.option("--seconds", type=float, default=1.0, show_default=True, help="Simulated time, s.")
+@click.option("--seconds", type=click.FloatRange(0, MAX_TIME, min_open=True), default=1.0, show_default=True,
+              help="Simulated time, s.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
-@click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per simulated second.")
-@click.option("--cfl", type=float, default=None, help="CFL number of the time step (default 0.4).")
+@click.option("--fps", type=click.FloatRange(0, MAX_FPS, min_open=True), default=30.0, show_default=True,
+              help=f"Frames per simulated second (at most {MAX_FRAMES:,} frames a run).")
+@click.option("--cfl", type=click.FloatRange(0, 1, min_open=True), default=None,
+              help="CFL number of the time step (default 0.4).")
 @_material_options
 def simulate(particles_path, out_dir, edits_path, seconds, device, fps, cfl, **material):
-    """Settle PARTICLES under gravity and apply the timed edits; write SIM_DIR."""
+    """Settle PARTICLES under gravity and apply the timed edits; write SIM_DIR.
+
+    The memory it needs (~360 bytes a particle, poured ones included, plus the grid) is estimated from
+    the file's headers before anything is loaded, and a run that would not fit is refused.
+    """
+    writable_dir(out_dir)
+    count, domain = particles_header(particles_path)  # sizes from the file's headers, nothing loaded yet
+    edits = load_edits(edits_path, domain.image_size) if edits_path is not None else []
+    if edits:
+        click.echo(f"edits: {len(edits):,} actions read and checked", err=True)
+    device = _device(device)
+    config = SimConfig() if cfl is None else SimConfig(cfl=cfl)
+    density = material.get("density") or SandMaterial().density
+    poured = pour_particle_count(edits, density, (domain.dx / 2.0) ** 3, seconds)
+    check_solver_memory(domain, count + poured, config, device,
+                        fix="lift with a smaller --budget" + (", or shorten the pours in --edits" if poured else ""))
     particles = load_particles(particles_path)
     if material := _overrides(**material):
         particles = replace(particles, material=replace(particles.material, **material))
-    edits = load_edits(edits_path, particles.domain.image_size) if edits_path is not None else []
-    writable_dir(out_dir)
-    config = SimConfig() if cfl is None else SimConfig(cfl=cfl)
     dom = particles.domain
     dt = config.cfl * dom.dx / particles.material.wave_speed
     nx, ny, nz = dom.resolution
     click.echo(f"{particles.count} particles, grid {nx}x{ny}x{nz}; CFL step ≈ {dt:.2g} s, "
                f"≈ {seconds / dt:,.0f} steps", err=True)
-    result = run_simulation(particles, edits, seconds=seconds, device=_device(device), out_dir=out_dir, fps=fps,
+    result = run_simulation(particles, edits, seconds=seconds, device=device, out_dir=out_dir, fps=fps,
                             config=config)
     r = result.record
     click.echo(f"simulate: {r['seconds']:g} s in {r['steps']} steps ({r['wall_seconds']:.1f} s wall), "

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from sandwarp.cli.options import device_and_preset, echo_outputs, fit_config_from_options, fit_options, writable_dir
+from sandwarp.cli.options import (check_fit_image, device_and_preset, echo_outputs, fit_config_from_options,
+                                  fit_options, writable_dir)
 from sandwarp.fit.api import fit_image
 from sandwarp.physics.lift import lift_strokes
 from sandwarp.physics.particles import save_particles
@@ -33,6 +34,7 @@ def run(image, out_dir, preset, iterations, strokes, points, size, device, seed,
     device, preset = device_and_preset(device, preset)
     config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
                                      additive, no_stroke_merge, no_stroke_split, cuda_graph)
+    check_fit_image(image, config, device)
     click.echo("[1/2] plan + fit" if not physics else "[1/4] plan + fit", err=True)
     result = fit_image(image, out_dir, config, device, plan=None if no_plan else "auto")
     m = result.summary

@@ -2,31 +2,21 @@
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import click
-import numpy as np
 
 from sandwarp.cli.options import writable_dir
 from sandwarp.errors import SandwarpError
 from sandwarp.warp_bridge import resolve_device
 
 
-def _npz_format(path: Path) -> str | None:
-    """The ``format`` string of a sandwarp .npz file (None for anything else)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return str(z["format"]) if "format" in z.files else None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
-        return None
-
-
-def _read_source(source: Path | None):
+def _read_source(source: Path | None, fit_size: int):
     """What the studio starts from, read and checked before anything is served:
     ("layer", None), ("particles", Particles), ("strokes", Strokes) or ("image", path)."""
-    from sandwarp.images import load_image
+    from sandwarp.images import image_header
     from sandwarp.physics.particles import PARTICLES_FORMAT, load_particles
+    from sandwarp.safe_npz import npz_format
     from sandwarp.strokes import load_strokes
 
     if source is None:
@@ -34,14 +24,14 @@ def _read_source(source: Path | None):
     if not source.is_file():
         raise SandwarpError(f"input not found: {source}")
     if source.suffix.lower() != ".npz":
-        load_image(source, max_side=16)  # refuses what is not an image
+        image_header(source, max_side=fit_size)  # refuses what is not an image, or too small at the fit size
         return "image", source
-    fmt = _npz_format(source)
+    fmt = npz_format(source, strict=True)  # an unreadable file says why
     if fmt == PARTICLES_FORMAT:
         return "particles", load_particles(source)
     if fmt is not None and fmt.startswith("sandwarp.strokes"):
         return "strokes", load_strokes(source)
-    raise SandwarpError(f"{source} is neither strokes.npz nor particles.npz (format {fmt!r})")
+    raise SandwarpError(f"{source} is neither strokes.npz nor particles.npz (format {(fmt or '')[:60]!r})")
 
 
 def _starting_sand(kind: str, data, out_dir: Path, device: str, budget: int, preset: str, size, iterations,
@@ -82,7 +72,12 @@ def _starting_sand(kind: str, data, out_dir: Path, device: str, budget: int, pre
               help="Another host name the page may be reached by (with --host other than 127.0.0.1).")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("studio"),
-              show_default=True, help="Session folder: start.npz, saved states, edits.json, session.mp4.")
+              show_default=True, help="Session folder: start.npz, saved states, edits.json, session.mp4 (and fit/ "
+                                      "for an IMAGE). A folder holding an earlier session is refused unless "
+                                      "--overwrite is given.")
+@click.option("--overwrite", is_flag=True,
+              help="Start over in an --out that holds an earlier session: its start.npz, fit/, edits.json, "
+                   "studio.json and session.mp4 are replaced or removed (saved state_*.npz are kept, numbered on).")
 @click.option("--budget", type=click.IntRange(8, 50_000_000), default=None,
               help="Particles to lift an image or strokes to, or of the blank layer (default 200k on a GPU, 20k on "
                    "the CPU).")
@@ -92,10 +87,17 @@ def _starting_sand(kind: str, data, out_dir: Path, device: str, budget: int, pre
               help="Fit preset for an IMAGE.")
 @click.option("--size", type=click.IntRange(16, 8192), default=None, help="Long side of the fit of an IMAGE, px.")
 @click.option("--iterations", type=click.IntRange(1, 1_000_000), default=None, help="Fit iterations for an IMAGE.")
-def studio(source, host, port, allow_hosts, device, out_dir, budget, view, preset, size, iterations):
-    """Play with the sand in a local web page: smear, pour, wipe, freeze, undo, record edits.json."""
-    from sandwarp.studio.server import LOCAL_HOSTS, WILDCARDS, StudioServer, allowed_hosts
-    from sandwarp.studio.session import Session
+def studio(source, host, port, allow_hosts, device, out_dir, overwrite, budget, view, preset, size, iterations):
+    """Play with the sand in a local web page: smear, pour, wipe, freeze, undo, record edits.json.
+
+    Bound to anything but a loopback address (--host), the studio answers only requests that carry
+    the random token of the URL it prints (…/?token=…), as Jupyter does.
+    """
+    from sandwarp.fit.config import preset_config
+    from sandwarp.physics.lift import check_lift_memory
+    from sandwarp.studio.server import WILDCARDS, StudioServer, allowed_hosts, is_loopback
+    from sandwarp.resources import check_memory
+    from sandwarp.studio.session import STUDIO_BYTES_PER_PARTICLE, Session, previous_session
 
     try:
         device = resolve_device(device)
@@ -103,16 +105,33 @@ def studio(source, host, port, allow_hosts, device, out_dir, budget, view, prese
         raise SandwarpError(str(exc)) from None
     click.echo(f"device: {device}", err=True)
     writable_dir(out_dir)
-    kind, data = _read_source(source)
+    earlier = previous_session(out_dir)
+    if earlier and not overwrite:
+        shown = ", ".join(earlier[:4]) + (", …" if len(earlier) > 4 else "")
+        raise SandwarpError(f"{out_dir} holds an earlier studio session ({shown}); choose another --out, or pass "
+                            f"--overwrite to replace it")
+    fit_config = preset_config(preset, size=size, iterations=iterations)
+    kind, data = _read_source(source, fit_config.size)
     budget = budget or (200_000 if device.startswith("cuda") else 20_000)
-    if host not in LOCAL_HOSTS:
+    if kind in ("image", "strokes"):
+        check_lift_memory(budget)
+    count = data.count if kind == "particles" else budget
+    check_memory(count * STUDIO_BYTES_PER_PARTICLE, f"a studio of {count:,} particles",
+                 "lower --budget" if kind != "particles" else "lift with a smaller --budget")
+    if kind == "image" and device == "cpu":
+        from sandwarp.cli.options import check_fit_image
+
+        check_fit_image(source, fit_config, device)
+    if not is_loopback(host):
         names = ", ".join(sorted(allowed_hosts(host, allow_hosts)))
         click.secho(f"WARNING: the studio is bound to {host}, not 127.0.0.1: anyone who can reach this machine on "
-                    f"its port by one of the names {names} (--allow-host adds names) can use it and download its "
-                    f"files.", fg="red", bold=True, err=True)
+                    f"its port by one of the names {names} (--allow-host adds names) and has the token of the URL "
+                    f"below can use it and download its files.", fg="red", bold=True, err=True)
     try:
         with StudioServer(host, port, allow_hosts) as server:
-            url = f"http://127.0.0.1:{server.port}/" if host in WILDCARDS else server.url
+            url = server.url
+            if host in WILDCARDS:
+                url = f"http://127.0.0.1:{server.port}/" + (f"?token={server.token}" if server.token else "")
             click.echo(f"studio: open {url}   (Ctrl-C stops)")
             server.stage("preparing the sand")
             particles, strokes = _starting_sand(kind, data, out_dir, device, budget, preset, size, iterations,
@@ -121,7 +140,8 @@ def studio(source, host, port, allow_hosts, device, out_dir, budget, view, prese
             view_size = None if view is None else (max(1, round(view * h / max(h, w))),
                                                    max(1, round(view * w / max(h, w))))
             server.stage("starting the simulation")
-            server.attach(Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes))
+            server.attach(Session(particles, out_dir, device=device, view_size=view_size, strokes=strokes,
+                                  overwrite=overwrite))
             click.echo(f"studio: {particles.count} particles ready, session folder {out_dir}")
             server.wait()
     except OSError as exc:

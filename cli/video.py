@@ -9,7 +9,8 @@ import click
 from sandwarp.errors import SandwarpError
 from sandwarp.images import load_image, resize_long_side
 from sandwarp.strokes import load_strokes
-from sandwarp.video import check_frames_dir, check_video_path, render_process_video, write_video
+from sandwarp.resources import check_disk
+from sandwarp.video import check_frames_dir, check_video_path, output_size, render_process_video, write_video
 from sandwarp.warp_bridge import resolve_device
 
 
@@ -83,6 +84,10 @@ def render_video(source, out, fps, seconds, hold, size, frames_dir, marker, devi
         strokes = load_strokes(_strokes_file(source), require_order=True)
         fps = fps or 30.0
         n_frames = max(2, round(fps * seconds))
+        if frames_dir is not None:
+            h, w = output_size(strokes, size)
+            check_disk(frames_dir, n_frames * (h * w * 3 // 2 + 4096), f"{n_frames:,} frame PNGs",
+                       "lower --seconds, --fps or --size, or leave out --frames")
         click.echo(f"device: {device}; {n_frames} frames at {fps:g} fps ({strokes.n_strokes} strokes"
                    f"{', poured as simulated sand' if physics else ''})", err=True)
         if physics:

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from sandwarp.errors import SandwarpError
-from sandwarp.images import load_image, to_uint8
+from sandwarp.images import image_header, load_image, to_uint8
+from sandwarp.resources import MEMORY_SHARE, available_memory, check_memory
 
 
 def natural_key(name: str) -> list:
@@ -41,6 +42,9 @@ def _read_png_folder(folder: Path) -> np.ndarray:
                    key=lambda p: natural_key(p.name))
     if not files:
         raise SandwarpError(f"no PNG frames in folder {folder}")
+    width, height = image_header(files[0])
+    check_memory(len(files) * width * height * 3 * 2, f"reading {len(files):,} frames of {width}x{height}",
+                 "use fewer or smaller frames")
     frames = []
     for f in files:
         frame = to_uint8(load_image(f))
@@ -61,7 +65,15 @@ def _read_video(path: Path) -> np.ndarray:
     try:
         meta = next(reader)
         width, height = meta["size"]
+        fps, duration = float(meta.get("fps") or 0.0), float(meta.get("duration") or 0.0)
+        expected = int(fps * duration * 1.05) + 2 if fps > 0 and duration > 0 else 0
+        check_memory(expected * width * height * 3 * 2, f"decoding about {expected:,} frames of {width}x{height}",
+                     "use a shorter or smaller video")
+        most = max(2, int(MEMORY_SHARE * available_memory() // max(1, width * height * 3 * 2)))
         for chunk in reader:
+            if len(frames) >= most:  # the header's duration was wrong or missing
+                raise SandwarpError(f"video {path}: more than {most:,} frames of {width}x{height} do not fit the "
+                                    f"available memory (use a shorter or smaller video)")
             if len(chunk) != width * height * 3:
                 raise SandwarpError(f"video {path}: frame {len(frames)} is not {width}x{height} RGB")
             frames.append(np.frombuffer(chunk, np.uint8).reshape(height, width, 3))

@@ -10,17 +10,25 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from sandwarp import safe_json
 from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
+from sandwarp.safe_npz import NpzArrays, int32_range
 
 STROKES_FORMAT = "sandwarp.strokes/1"
 KERNEL_PROFILE = "gaussian-3sigma"  # the profile of kernels/splat.py
+MAX_SIDE = 8192  # px: the largest image a fit makes (``--size`` ≤ 8192)
+MAX_STROKES = 2_000_000
+MAX_KERNELS = 20_000_000
+MIN_SCALE = 1e-3  # px: σ below this is no sand (and 1/σ² overflows float32 far below it)
+MAX_SCALE_FACTOR = 100.0  # σ and |mean| at most this many times the image's long side
+MAX_ANGLE = 1e6  # rad
+MAX_META_CHARS = 4 * 1024 * 1024
 
 
 @dataclass
@@ -76,10 +84,10 @@ class Strokes:
         return replace(self, order=np.asarray(order, dtype=np.int32))
 
     def validate(self) -> None:
-        """Raise SandwarpError unless shapes, offsets and values are consistent and finite."""
+        """Raise SandwarpError unless sizes are within the limits, shapes and offsets consistent,
+        and every value finite and in range (see ``MAX_SIDE`` … ``MAX_ANGLE``)."""
+        check_sizes(self.height, self.width, self.n_strokes + 1, self.n_kernels)
         n, p = self.n_strokes, self.n_kernels
-        if self.height < 1 or self.width < 1:
-            raise SandwarpError(f"strokes: bad image size {self.height}x{self.width}")
         if self.offsets.ndim != 1 or n < 0 or self.offsets[0] != 0 or self.offsets[-1] != p \
                 or np.any(np.diff(self.offsets) < 1):
             raise SandwarpError("strokes: offsets must start at 0, end at the kernel count and grow by ≥ 1")
@@ -92,8 +100,26 @@ class Strokes:
         for name in ("means", "angles", "scales", "opacity", "background", "absorption"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise SandwarpError(f"strokes: {name} contains NaN or infinity")
-        if n and np.any(self.scales <= 0):
-            raise SandwarpError("strokes: scales must be positive")
+        side = max(self.height, self.width)
+        ranges = {"opacity": (0.0, 1.0), "background": (0.0, 1.0), "absorption": (0.0, 1.0),
+                  "scales": (MIN_SCALE, MAX_SCALE_FACTOR * side),
+                  "means": (-MAX_SCALE_FACTOR * side, MAX_SCALE_FACTOR * side), "angles": (-MAX_ANGLE, MAX_ANGLE)}
+        for name, (lo, hi) in ranges.items():
+            values = getattr(self, name)
+            if values.size and (values.min() < lo or values.max() > hi):
+                bad = values.min() if values.min() < lo else values.max()
+                raise SandwarpError(f"strokes: {name} must lie in [{lo:g}, {hi:g}], found {float(bad):g}")
+
+
+def check_sizes(height: int, width: int, n_offsets: int, n_kernels: int) -> None:
+    """Refuse an image size, stroke count (``n_offsets`` = N + 1) or kernel count beyond the limits."""
+    if not (1 <= height <= MAX_SIDE and 1 <= width <= MAX_SIDE):
+        raise SandwarpError(f"strokes: image size {height}x{width} px; each side must be in [1, {MAX_SIDE}]")
+    if not 1 <= n_offsets <= MAX_STROKES + 1:
+        raise SandwarpError(f"strokes: offsets of length {n_offsets} (at most {MAX_STROKES:,} strokes, offsets "
+                            f"has N + 1 entries)")
+    if n_kernels > MAX_KERNELS:
+        raise SandwarpError(f"strokes: means holds {n_kernels:,} kernels (at most {MAX_KERNELS:,})")
 
 
 def save_strokes(path: str | os.PathLike, strokes: Strokes) -> None:
@@ -115,45 +141,68 @@ def save_strokes(path: str | os.PathLike, strokes: Strokes) -> None:
 
 
 def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Strokes:
-    """Read and validate ``strokes.npz``; refuse other format versions with a clear message."""
+    """Read and validate ``strokes.npz``; refuse other format versions with a clear message.
+
+    Every member's shape and dtype is checked from its header before it is read (sizes within
+    ``MAX_SIDE``, ``MAX_STROKES``, ``MAX_KERNELS``), then the values (``Strokes.validate``).
+    Raises SandwarpError (one line naming the file) for anything else.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise SandwarpError(f"strokes file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise SandwarpError(f"cannot read strokes file {path}: {exc}") from None
-    fmt = str(data.get("format", ""))
-    if fmt != STROKES_FORMAT:
-        raise SandwarpError(f"{path} has format {fmt!r}; this sandwarp reads {STROKES_FORMAT!r}")
-    required = ["height", "width", "background", "absorption", "offsets", "means", "angles",
-                "scales", "opacity", "region", "layer"]
-    missing = [k for k in required if k not in data]
-    if missing:
-        raise SandwarpError(f"{path} lacks {', '.join(missing)}")
-    if "order" not in data and require_order:
-        raise SandwarpError(f"{path} has no drawing order (run `sandwarp fit` to make one)")
-    profile = str(data.get("profile", KERNEL_PROFILE))
-    if profile != KERNEL_PROFILE:
-        raise SandwarpError(f"{path} has kernel profile {profile[:40]!r}; this sandwarp renders {KERNEL_PROFILE!r}")
-    n = int(data["offsets"].shape[0]) - 1
-    try:
-        meta = json.loads(str(data["meta"])) if "meta" in data else {}
-    except json.JSONDecodeError:
-        raise SandwarpError(f"{path}: meta is not valid JSON") from None
+    with NpzArrays(path, "strokes") as z:
+        fmt = z.string("format", max_chars=200) if "format" in z else ""
+        if fmt != STROKES_FORMAT:
+            raise SandwarpError(f"{path} has format {fmt[:60]!r}; this sandwarp reads {STROKES_FORMAT!r}")
+        required = ["height", "width", "background", "absorption", "offsets", "means", "angles",
+                    "scales", "opacity", "region", "layer"]
+        z.require(required)
+        if "order" not in z and require_order:
+            raise SandwarpError(f"{path} has no drawing order (run `sandwarp fit` to make one)")
+        profile = z.string("profile", max_chars=200) if "profile" in z else KERNEL_PROFILE
+        if profile != KERNEL_PROFILE:
+            raise SandwarpError(f"{path} has kernel profile {profile[:40]!r}; this sandwarp renders {KERNEL_PROFILE!r}")
+        # sizes from the headers, before any array is read
+        n1 = z.numeric("offsets", (None,), integer=True).shape[0]
+        p = z.numeric("means", (None, 2)).shape[0]
+        try:
+            check_sizes(1, 1, n1, p)
+        except SandwarpError as exc:
+            raise SandwarpError(f"{path}: {exc}") from None
+        n = n1 - 1
+        for key, shape, integer in (("angles", (p,), False), ("scales", (n, 2), False), ("opacity", (n,), False),
+                                    ("region", (n,), True), ("layer", (n,), True), ("order", (n,), True),
+                                    ("background", (3,), False), ("absorption", (3,), False)):
+            if key in z:
+                z.numeric(key, shape, integer=integer)
+        height = z.scalar_int("height", 1, MAX_SIDE)
+        width = z.scalar_int("width", 1, MAX_SIDE)
+        meta = {}
+        if "meta" in z:
+            try:
+                meta = safe_json.loads(z.string("meta", MAX_META_CHARS), allow_constants=True)
+            except safe_json.JSONLimitError as exc:
+                raise SandwarpError(f"{path}: meta is not valid JSON ({exc})") from None
+        arrays = {}
+        for key in ("offsets", "region", "layer", "order"):
+            if key in z:
+                arrays[key] = z.read(key)
+                if not int32_range(arrays[key]):
+                    raise SandwarpError(f"{path}: {key} holds integers beyond 32 bits")
+        with np.errstate(over="ignore", invalid="ignore"):  # float64 beyond float32 becomes inf: refused below
+            floats = {key: z.read(key).astype(np.float32) for key in
+                      ("background", "absorption", "means", "angles", "scales", "opacity")}
     strokes = Strokes(
-        height=int(data["height"]), width=int(data["width"]),
-        background=data["background"].astype(np.float32), absorption=data["absorption"].astype(np.float32),
-        offsets=data["offsets"].astype(np.int32), means=data["means"].astype(np.float32),
-        angles=data["angles"].astype(np.float32), scales=data["scales"].astype(np.float32),
-        opacity=data["opacity"].astype(np.float32), region=data["region"].astype(np.int32),
-        layer=data["layer"].astype(np.int32),
-        order=data["order"].astype(np.int32) if "order" in data else np.arange(n, dtype=np.int32),
-        meta=meta,
+        height=height, width=width, background=floats["background"], absorption=floats["absorption"],
+        offsets=arrays["offsets"].astype(np.int32), means=floats["means"], angles=floats["angles"],
+        scales=floats["scales"], opacity=floats["opacity"], region=arrays["region"].astype(np.int32),
+        layer=arrays["layer"].astype(np.int32),
+        order=arrays["order"].astype(np.int32) if "order" in arrays else np.arange(n, dtype=np.int32),
+        meta=meta if isinstance(meta, dict) else {},
     )
-    strokes.validate()
-    if require_order and sorted(strokes.order.tolist()) != list(range(n)):
+    try:
+        strokes.validate()
+    except SandwarpError as exc:
+        raise SandwarpError(f"{path}: {exc}") from None
+    if require_order and not np.array_equal(np.sort(strokes.order), np.arange(n)):
         raise SandwarpError(f"{path}: order is not a permutation of the strokes")
     return strokes
 

@@ -24,8 +24,11 @@ class SimConfig:
         substeps_per_launch: steps per CUDA-graph launch (and per host check for NaN and time);
             on the CPU the same count of steps runs between checks.
         use_graph: capture the steps in a CUDA graph on GPUs (ignored on the CPU).
-        particle_bytes / node_bytes: memory per particle and per grid node, used to refuse a
-            domain too large for the device before allocating it.
+        particle_bytes / node_bytes: device memory per particle and per grid node (the solver's
+            arrays), used to refuse a domain too large for the device before allocating it.
+        host_particle_bytes: host memory per particle of a whole ``simulate`` (the loaded file,
+            the solver's host arrays and copies, the renders, the final state): measured peak
+            RSS on the CPU, 1.6M particles, 2026 (on the CPU it includes ``particle_bytes``).
     """
 
     cfl: float = 0.4
@@ -38,6 +41,7 @@ class SimConfig:
     use_graph: bool = True
     particle_bytes: int = 4 * (3 + 3 + 9 + 9 + 9 + 1 + 1)
     node_bytes: int = 4 * (3 + 1)
+    host_particle_bytes: int = 360
 
     def __post_init__(self) -> None:
         for name in ("cfl", "dt_min", "dt_max", "gravity", "floor_friction"):

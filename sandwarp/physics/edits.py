@@ -13,11 +13,16 @@ into metres with the domain's ``world_per_pixel``):
   ``extinction`` [r, g, b] (1/m, the sand's darkness; default: that of the sand already there).
 - ``freeze``: while it lasts, particles farther than ``safe_radius`` (px) from every active smear
   or pour and slower than ``speed_threshold`` (m/s) are held still.
+
+Limits (a file beyond them is refused with one line): at most ``MAX_EDITS_BYTES`` of JSON, nested
+at most 64 deep, number literals of at most 64 characters (``safe_json``); ``MAX_ACTIONS`` actions,
+``MAX_PATH_POINTS`` points a path and ``MAX_TOTAL_POINTS`` in all; start and duration at most
+``MAX_TIME`` s; radii, depths and heights at most ``MAX_SIZE_FACTOR`` × the picture's long side;
+rate at most ``MAX_RATE`` g/s.  ``simulate`` clips every action to the simulated time.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -25,9 +30,19 @@ from pathlib import Path
 
 import numpy as np
 
+from sandwarp import safe_json
 from sandwarp.errors import SandwarpError
 
 EDITS_FORMAT = "sandwarp.edits/1"
+MAX_EDITS_BYTES = 64 * 1024 * 1024  # edits.json
+MAX_ACTIONS = 100_000  # actions in one file (a studio session records one a tick: ~55 min of dragging)
+MAX_PATH_POINTS = 10_000  # points of one smear's or pour's path
+MAX_TOTAL_POINTS = 2_000_000  # path points of all actions
+MAX_TIME = 1.0e6  # s: the latest start and the longest duration
+MAX_RATE = 1.0e4  # g/s
+MAX_SIZE_FACTOR = 4.0  # radii and depths at most this many times the picture's long side
+MAX_SPEED_THRESHOLD = 100.0  # m/s
+MAX_EXTINCTION = 1.0e12  # 1/m (as particles.npz)
 
 
 @dataclass(frozen=True)
@@ -91,8 +106,12 @@ def path_length(path: np.ndarray) -> float:
 def _number(action: dict, key: str, where: str, low: float | None = None, low_open: bool = False,
             high: float | None = None) -> float:
     value = action[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SandwarpError(f"{where}: {key} must be a finite number, got {value!r}")
+    try:
+        finite = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    except OverflowError:  # an int beyond any float
+        finite = False
+    if not finite:
+        raise SandwarpError(f"{where}: {key} must be a finite number, got {_short(value)}")
     value = float(value)
     if low is not None and (value < low or (low_open and value == low)):
         raise SandwarpError(f"{where}: {key} must be {'>' if low_open else '≥'} {low:g}, got {value:g}")
@@ -101,10 +120,26 @@ def _number(action: dict, key: str, where: str, low: float | None = None, low_op
     return value
 
 
-def _path(action: dict, where: str, width: int, height: int) -> np.ndarray:
+def _short(value, limit: int = 60) -> str:
+    """repr of a value from the file, cut to ``limit`` characters (a message stays one short line)."""
     try:
-        path = np.asarray(action["path"], dtype=np.float64)
-    except (TypeError, ValueError):
+        text = repr(value)
+    except (ValueError, RecursionError):  # an int too long to print, a structure too deep
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _path(action: dict, where: str, width: int, height: int) -> np.ndarray:
+    points = action["path"]
+    if not isinstance(points, list) or not 1 <= len(points) <= MAX_PATH_POINTS:
+        raise SandwarpError(f"{where}: path must be a list of 1 to {MAX_PATH_POINTS:,} [x, y] pixel points")
+    if not all(isinstance(p, list) and len(p) == 2 for p in points):
+        raise SandwarpError(f"{where}: path must be a list of [x, y] pixel points")
+    if not all(isinstance(c, (int, float)) and not isinstance(c, bool) for p in points for c in p):
+        raise SandwarpError(f"{where}: path points must be numbers")
+    try:
+        path = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
         raise SandwarpError(f"{where}: path must be a list of [x, y] pixel points") from None
     if path.ndim != 2 or path.shape[1] != 2 or path.shape[0] < 1:
         raise SandwarpError(f"{where}: path must be a list of [x, y] pixel points")
@@ -121,19 +156,23 @@ def parse_edits(data, image_size: tuple[int, int]) -> list[Action]:
         raise SandwarpError("edits: the file must be a JSON object with format and actions")
     fmt = data.get("format")
     if fmt != EDITS_FORMAT:
-        raise SandwarpError(f"edits: format is {fmt!r}; this sandwarp reads {EDITS_FORMAT!r}")
+        raise SandwarpError(f"edits: format is {_short(fmt)}; this sandwarp reads {EDITS_FORMAT!r}")
     actions = data.get("actions")
     if not isinstance(actions, list):
         raise SandwarpError("edits: actions must be a list")
+    if len(actions) > MAX_ACTIONS:
+        raise SandwarpError(f"edits: {len(actions):,} actions; at most {MAX_ACTIONS:,} are read (split the file)")
     h, w = image_size
+    size = MAX_SIZE_FACTOR * max(h, w)
+    total_points = 0
     out: list[Action] = []
     for n, act in enumerate(actions):
         where = f"edits: action {n}"
         if not isinstance(act, dict):
             raise SandwarpError(f"{where} is not an object")
         kind = act.get("type")
-        if kind not in _FIELDS:
-            raise SandwarpError(f"{where}: unknown type {kind!r} (use smear, pour or freeze)")
+        if not isinstance(kind, str) or kind not in _FIELDS:
+            raise SandwarpError(f"{where}: unknown type {_short(kind)} (use smear, pour or freeze)")
         where = f"edits: action {n} ({kind})"
         required, optional = _FIELDS[kind]
         required = required | {"start", "duration"}
@@ -142,26 +181,38 @@ def parse_edits(data, image_size: tuple[int, int]) -> list[Action]:
             raise SandwarpError(f"{where} lacks {', '.join(missing)}")
         unknown = sorted(act.keys() - required - optional - {"type"})
         if unknown:
-            raise SandwarpError(f"{where}: unknown field {', '.join(unknown)}")
-        start = _number(act, "start", where, low=0.0)
-        duration = _number(act, "duration", where, low=0.0, low_open=True)
+            raise SandwarpError(f"{where}: unknown field {_short(', '.join(unknown))}")
+        start = _number(act, "start", where, low=0.0, high=MAX_TIME)
+        duration = _number(act, "duration", where, low=0.0, low_open=True, high=MAX_TIME)
+        if "path" in act:
+            total_points += len(act["path"]) if isinstance(act["path"], list) else 0
+            if total_points > MAX_TOTAL_POINTS:
+                raise SandwarpError(f"edits: more than {MAX_TOTAL_POINTS:,} path points in all")
         if kind == "smear":
-            out.append(Smear(start, duration, _path(act, where, w, h), _number(act, "radius", where, 0.0, True),
-                             _number(act, "depth", where, 0.0, True), _number(act, "strength", where, 0.0, False, 1.0)))
+            out.append(Smear(start, duration, _path(act, where, w, h), _number(act, "radius", where, 0.0, True, size),
+                             _number(act, "depth", where, 0.0, True, size),
+                             _number(act, "strength", where, 0.0, False, 1.0)))
         elif kind == "pour":
             ext = None
             if "extinction" in act:
+                values = act["extinction"]
+                if (not isinstance(values, list) or len(values) != 3
+                        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)):
+                    raise SandwarpError(f"{where}: extinction must be [r, g, b] numbers")
                 try:
-                    ext = tuple(float(v) for v in act["extinction"])
-                except (TypeError, ValueError):
-                    raise SandwarpError(f"{where}: extinction must be [r, g, b] numbers") from None
-                if len(ext) != 3 or not all(math.isfinite(v) and v >= 0 for v in ext):
-                    raise SandwarpError(f"{where}: extinction must be three finite numbers ≥ 0")
-            out.append(Pour(start, duration, _path(act, where, w, h), _number(act, "rate", where, 0.0, True),
-                            _number(act, "radius", where, 0.0, True), _number(act, "height", where, 0.0, True), ext))
+                    ext = tuple(float(v) for v in values)
+                except OverflowError:
+                    ext = (math.inf,)
+                if len(ext) != 3 or not all(math.isfinite(v) and 0 <= v <= MAX_EXTINCTION for v in ext):
+                    raise SandwarpError(f"{where}: extinction must be three finite numbers in [0, {MAX_EXTINCTION:g}]")
+            out.append(Pour(start, duration, _path(act, where, w, h),
+                            _number(act, "rate", where, 0.0, True, MAX_RATE),
+                            _number(act, "radius", where, 0.0, True, size),
+                            _number(act, "height", where, 0.0, True, size),
+                            ext))
         else:
-            out.append(Freeze(start, duration, _number(act, "safe_radius", where, 0.0),
-                              _number(act, "speed_threshold", where, 0.0)))
+            out.append(Freeze(start, duration, _number(act, "safe_radius", where, 0.0, False, size),
+                              _number(act, "speed_threshold", where, 0.0, False, MAX_SPEED_THRESHOLD)))
     return out
 
 
@@ -171,7 +222,12 @@ def load_edits(path: str | os.PathLike, image_size: tuple[int, int]) -> list[Act
     if not path.is_file():
         raise SandwarpError(f"edits file not found: {path}")
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        data = safe_json.load_path(path, max_bytes=MAX_EDITS_BYTES)
+    except OSError as exc:
+        raise SandwarpError(f"cannot read edits file {path}: {exc.strerror or exc}") from None
+    except safe_json.JSONLimitError as exc:
         raise SandwarpError(f"cannot read edits file {path}: {exc}") from None
-    return parse_edits(data, image_size)
+    try:
+        return parse_edits(data, image_size)
+    except SandwarpError as exc:
+        raise SandwarpError(f"{path}: {exc}") from None

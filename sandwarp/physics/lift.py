@@ -38,6 +38,7 @@ from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.physics.render import column_maps, footprint_sigma
 from sandwarp.render import render_strokes
+from sandwarp.resources import check_memory
 from sandwarp.strokes import Strokes
 
 CUTOFF_Q = float(SPLAT_CUTOFF_Q)  # the kernels' support, in squared Mahalanobis radius
@@ -47,6 +48,12 @@ CALIBRATION_STEPS = 3  # multiplicative refinements of the extinction
 CALIBRATION_RANGE = (1.0 / 3.0, 3.0)  # bounds on each refinement factor and on the total change
 SATURATION = 1.0 / 512.0  # where the 2D render is black, aim for half an 8-bit level
 R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
+LIFT_BYTES_PER_PARTICLE = 450  # peak host memory of a lift per particle of its budget (measured, 1.6M particles)
+
+
+def check_lift_memory(budget: int, fix: str = "lower --budget") -> None:
+    """Refuse a lift to ``budget`` particles that would not fit the available memory."""
+    check_memory(int(budget) * LIFT_BYTES_PER_PARTICLE, f"lifting to {int(budget):,} particles", fix)
 
 
 def sampling_density(opacity: np.ndarray) -> np.ndarray:
@@ -154,8 +161,12 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     strokes.validate()
     if budget < 1:
         raise SandwarpError(f"lift: budget must be ≥ 1, got {budget}")
+    check_lift_memory(budget)
     if not (canvas_width > 0 and thickness > 0 and height > 0):
         raise SandwarpError("lift: canvas_width, thickness and height must be positive")
+    if np.any(strokes.background <= 0):
+        raise SandwarpError("lift: the light table colour (background) must be above 0 in every channel: sand on "
+                            "a black table has no colour to calibrate")
     material = material or SandMaterial()
     wpp = canvas_width / strokes.width
     rho = sampling_density(strokes.opacity)

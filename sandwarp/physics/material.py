@@ -6,6 +6,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, fields
 
+from sandwarp import safe_json
 from sandwarp.errors import SandwarpError
 
 
@@ -86,16 +87,18 @@ class SandMaterial:
     def from_json(cls, text: str) -> "SandMaterial":
         """Parse the ``material`` JSON string of particles.npz (all five keys required)."""
         try:
-            data = json.loads(text)
-        except json.JSONDecodeError:
-            raise SandwarpError("particles: material is not valid JSON") from None
+            data = safe_json.loads(text, max_depth=4, max_bytes=64 * 1024)
+        except safe_json.JSONLimitError as exc:
+            raise SandwarpError(f"particles: material is not valid JSON ({exc})") from None
         if not isinstance(data, dict):
             raise SandwarpError("particles: material must be a JSON object")
         names = [f.name for f in fields(cls)]
         missing = [n for n in names if n not in data]
         if missing:
             raise SandwarpError(f"particles: material lacks {', '.join(missing)}")
+        if any(isinstance(data[n], bool) or not isinstance(data[n], (int, float)) for n in names):
+            raise SandwarpError("particles: material values must be numbers")
         try:
             return cls(**{n: float(data[n]) for n in names})
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise SandwarpError("particles: material values must be numbers") from None

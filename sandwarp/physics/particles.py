@@ -5,20 +5,28 @@ from __future__ import annotations
 import json
 import math
 import os
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from sandwarp import safe_json
 from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
+from sandwarp.safe_npz import NpzArrays, int32_range
 from sandwarp.kernels.mpm import BOUNDARY
 from sandwarp.physics.material import SandMaterial
 
 PARTICLES_FORMAT = "sandwarp.particles/1"
 BOUNDARY_CELLS = int(BOUNDARY)  # padding cells where the boundary conditions act
 MAX_NODES = 2**31 - 1  # grid nodes addressable with 32-bit indices
+MAX_PARTICLES = 200_000_000  # lift's largest --budget
+MAX_IMAGE_SIDE = 8192  # px (as strokes.npz)
+MAX_SPEED = 100.0  # m/s: faster sand is a broken file (the CFL step would shrink to nothing)
+MAX_VOLUME_CELLS = 8.0  # a particle's volume is at most this many grid cells dx³
+MAX_EXTINCTION = 1e12  # 1/m
+MAX_JSON_CHARS = 64 * 1024  # domain and material JSON strings
+MAX_META_CHARS = 4 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -86,8 +94,9 @@ class Domain:
         if self.n_nodes > MAX_NODES:
             raise SandwarpError(f"particles: domain of {self.n_nodes:.3g} grid nodes is too large for memory "
                                 f"(limit {MAX_NODES:.3g})")
-        if len(self.image_size) != 2 or min(self.image_size) < 1:
-            raise SandwarpError(f"particles: bad domain image_size {list(self.image_size)}")
+        if len(self.image_size) != 2 or min(self.image_size) < 1 or max(self.image_size) > MAX_IMAGE_SIDE:
+            raise SandwarpError(f"particles: bad domain image_size {list(self.image_size)} (each side in "
+                                f"[1, {MAX_IMAGE_SIDE}] px)")
         if self.origin[2] > 0 or self.upper[2] <= 0:
             raise SandwarpError("particles: the domain must contain the light table (z = 0)")
 
@@ -98,13 +107,20 @@ class Domain:
     @classmethod
     def from_json(cls, text: str) -> "Domain":
         try:
-            d = json.loads(text)
+            d = safe_json.loads(text, max_depth=4, max_bytes=MAX_JSON_CHARS)
+            ints = [v for key in ("resolution", "image_size") for v in d[key]]
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) for v in ints):
+                raise ValueError("resolution and image_size must be integers")
+            floats = [*d["origin"], d["dx"], d["world_per_pixel"]]
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in floats):
+                raise ValueError("origin, dx and world_per_pixel must be numbers")
             dom = cls(origin=tuple(float(v) for v in d["origin"]), dx=float(d["dx"]),
                       resolution=tuple(int(v) for v in d["resolution"]),
                       world_per_pixel=float(d["world_per_pixel"]),
                       image_size=tuple(int(v) for v in d["image_size"]))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise SandwarpError(f"particles: bad domain JSON ({type(exc).__name__}: {exc})") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # JSONLimitError is a ValueError
+            reason = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+            raise SandwarpError(f"particles: bad domain JSON ({reason[:200]})") from None
         if len(dom.origin) != 3:
             raise SandwarpError("particles: domain origin must have 3 numbers")
         dom.validate()
@@ -163,10 +179,24 @@ class Particles:
         for name in ("positions", "velocities", "volumes", "color", "background"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise SandwarpError(f"particles: {name} contains NaN or infinity")
+        if m > MAX_PARTICLES:
+            raise SandwarpError(f"particles: {m:,} particles (at most {MAX_PARTICLES:,})")
         if m and np.any(self.volumes <= 0):
             raise SandwarpError("particles: volumes must be positive")
+        if m and float(self.volumes.max()) > MAX_VOLUME_CELLS * self.domain.dx ** 3:
+            raise SandwarpError(f"particles: a volume of {float(self.volumes.max()):.3g} m³ is more than "
+                                f"{MAX_VOLUME_CELLS:g} grid cells (dx = {self.domain.dx:.3g} m)")
         if m and np.any(self.color < 0):
             raise SandwarpError("particles: color (extinction) must be ≥ 0")
+        if m and float(self.color.max()) > MAX_EXTINCTION:
+            raise SandwarpError(f"particles: color (extinction) must be ≤ {MAX_EXTINCTION:g} 1/m")
+        if np.any(self.background < 0) or np.any(self.background > 1):
+            raise SandwarpError("particles: background must lie in [0, 1]")
+        if m and float(np.abs(self.velocities).max()) > MAX_SPEED:
+            raise SandwarpError(f"particles: velocities must be within ±{MAX_SPEED:g} m/s")
+        for name in ("stroke", "gaussian"):
+            if m and int(getattr(self, name).min()) < -1:
+                raise SandwarpError(f"particles: {name} must be ≥ −1")
         lo, hi = self.domain.interior()
         if m and (np.any(self.positions < lo - 1e-6) or np.any(self.positions > hi + 1e-6)):
             raise SandwarpError("particles: some positions lie outside the domain (or below the table)")
@@ -188,40 +218,67 @@ def save_particles(path: str | os.PathLike, particles: Particles) -> None:
             np.savez_compressed(f, **arrays)
 
 
-def load_particles(path: str | os.PathLike) -> Particles:
-    """Read and validate ``particles.npz``; refuse other format versions with a clear message."""
-    path = Path(path)
-    if not path.is_file():
-        raise SandwarpError(f"particles file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise SandwarpError(f"cannot read particles file {path}: {exc}") from None
-    fmt = str(data.get("format", ""))
+def read_header(z: NpzArrays) -> tuple[int, Domain]:
+    """(particle count, domain) of an open particles.npz, from the headers and the domain JSON alone."""
+    fmt = z.string("format", max_chars=200) if "format" in z else ""
     if fmt != PARTICLES_FORMAT:
-        raise SandwarpError(f"{path} has format {fmt!r}; this sandwarp reads {PARTICLES_FORMAT!r}")
-    required = ["positions", "velocities", "volumes", "stroke", "gaussian", "color", "domain", "material"]
-    missing = [k for k in required if k not in data]
-    if missing:
-        raise SandwarpError(f"{path} lacks {', '.join(missing)}")
+        raise SandwarpError(f"{z.path} has format {fmt[:60]!r}; this sandwarp reads {PARTICLES_FORMAT!r}")
+    z.require(["positions", "velocities", "volumes", "stroke", "gaussian", "color", "domain", "material"])
+    m = z.numeric("positions", (None, 3)).shape[0]
+    if m > MAX_PARTICLES:
+        raise z.error(f"{m:,} particles (at most {MAX_PARTICLES:,})")
+    for key, shape, integer in (("velocities", (m, 3), False), ("volumes", (m,), False), ("stroke", (m,), True),
+                                ("gaussian", (m,), True), ("color", (m, 3), False), ("background", (3,), False)):
+        if key in z:
+            z.numeric(key, shape, integer=integer)
+    text = z.string("domain", MAX_JSON_CHARS)
     try:
-        meta = json.loads(str(data["meta"])) if "meta" in data else {}
-    except json.JSONDecodeError:
-        raise SandwarpError(f"{path}: meta is not valid JSON") from None
-    try:
-        particles = Particles(
-            positions=data["positions"].astype(np.float32), velocities=data["velocities"].astype(np.float32),
-            volumes=data["volumes"].astype(np.float32), stroke=data["stroke"].astype(np.int32),
-            gaussian=data["gaussian"].astype(np.int32), color=data["color"].astype(np.float32),
-            domain=Domain.from_json(str(data["domain"])), material=SandMaterial.from_json(str(data["material"])),
-            background=data["background"].astype(np.float32) if "background" in data else np.ones(3, np.float32),
-            meta=meta if isinstance(meta, dict) else {},
-        )
+        domain = Domain.from_json(text)
     except SandwarpError as exc:
-        raise SandwarpError(f"{path}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise SandwarpError(f"{path}: bad particle arrays ({exc})") from None
+        raise z.error(str(exc)) from None
+    return m, domain
+
+
+def particles_header(path: str | os.PathLike) -> tuple[int, Domain]:
+    """(particle count, domain) of ``particles.npz`` without reading its arrays (for memory estimates)."""
+    with NpzArrays(path, "particles") as z:
+        return read_header(z)
+
+
+def load_particles(path: str | os.PathLike) -> Particles:
+    """Read and validate ``particles.npz``; refuse other format versions with a clear message.
+
+    Every member's shape and dtype is checked from its header before it is read (at most
+    ``MAX_PARTICLES``), then the values (``Particles.validate``); SandwarpError otherwise.
+    """
+    path = Path(path)
+    with NpzArrays(path, "particles") as z:
+        _count, domain = read_header(z)
+        text = z.string("material", MAX_JSON_CHARS)
+        try:
+            material = SandMaterial.from_json(text)
+        except SandwarpError as exc:
+            raise SandwarpError(f"{path}: {exc}") from None
+        meta = {}
+        if "meta" in z:
+            try:
+                meta = safe_json.loads(z.string("meta", MAX_META_CHARS), allow_constants=True)
+            except safe_json.JSONLimitError as exc:
+                raise SandwarpError(f"{path}: meta is not valid JSON ({exc})") from None
+        ints = {}
+        for key in ("stroke", "gaussian"):
+            ints[key] = z.read(key)
+            if not int32_range(ints[key]):
+                raise SandwarpError(f"{path}: {key} holds integers beyond 32 bits")
+        with np.errstate(over="ignore", invalid="ignore"):  # float64 beyond float32 becomes inf: refused below
+            floats = {key: z.read(key).astype(np.float32) for key in
+                      ("positions", "velocities", "volumes", "color") + (("background",) if "background" in z else ())}
+    particles = Particles(
+        positions=floats["positions"], velocities=floats["velocities"], volumes=floats["volumes"],
+        stroke=ints["stroke"].astype(np.int32), gaussian=ints["gaussian"].astype(np.int32), color=floats["color"],
+        domain=domain, material=material, background=floats.get("background", np.ones(3, np.float32)),
+        meta=meta if isinstance(meta, dict) else {},
+    )
     try:
         particles.validate()
     except SandwarpError as exc:

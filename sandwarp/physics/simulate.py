@@ -9,7 +9,9 @@ written into a temporary sibling first, so an error or Ctrl-C leaves no partial 
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import heapq
 import json
 import math
 import os
@@ -19,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sandwarp import safe_json
 from sandwarp.atomic import atomic_dir
 from sandwarp.errors import SandwarpError
 from sandwarp.images import save_png
@@ -28,6 +31,7 @@ from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import beer_lambert, column_maps, footprint_sigma, render_views
 from sandwarp.physics.solver import MAX_CONTACTS, Contact, MPMSolver
 from sandwarp.progress import progress_bar
+from sandwarp.resources import check_disk
 
 SIM_FORMAT = "sandwarp.sim/1"
 CONTROL_DT = 0.005  # s: how often moving smears/pours are updated from the host
@@ -43,6 +47,110 @@ class SimResult:
     record: dict
 
 
+MAX_FREEZES_AT_ONCE = 64  # overlapping freezes (only the first acts; more is a broken file)
+MAX_FRAMES = 100_000  # frames one simulate run writes
+MAX_FPS = 1000.0
+
+
+def _control_grid(a: Action) -> tuple[float, float, int]:
+    """(first time, step, count) of an action's control times: exactly the values of
+    ``np.arange(a.start, a.start + a.duration, CONTROL_DT)`` (whose step is (start + dt) − start)."""
+    n = max(0, math.ceil(((a.start + a.duration) - a.start) / CONTROL_DT))
+    return a.start, (a.start + CONTROL_DT) - a.start, n
+
+
+def _control_value(a: Action, first: float, step: float, k: int) -> float:
+    return first if k == 0 else (first + CONTROL_DT if k == 1 else first + k * step)
+
+
+def _control_times_between(a: Action, lo: float, hi: float) -> list[float]:
+    """The control times of ``a`` in [lo, hi] (a small margin either side; callers filter exactly)."""
+    first, step, n = _control_grid(a)
+    if n == 0 or hi < first:
+        return []
+    k0 = max(0, int(math.floor((lo - first) / step)) - 1)
+    k1 = min(n, int(math.ceil((hi - first) / step)) + 2)
+    return [v for v in (_control_value(a, first, step, k) for k in range(k0, k1)) if lo - 1e-9 <= v <= hi + 1e-9]
+
+
+def _control_times_until(a: Action, until: float):
+    """The control times of ``a`` up to ``until``, lazily, in increasing order."""
+    first, step, n = _control_grid(a)
+    for k in range(n):
+        v = _control_value(a, first, step, k)
+        if v > until:
+            return
+        yield v
+
+
+def pour_particle_count(actions: list[Action], density: float, unit_volume: float, until: float = math.inf) -> int:
+    """Particles the pours among ``actions`` emit up to time ``until`` (s), with particles of ``unit_volume`` m³."""
+    total = 0
+    for a in actions:
+        if isinstance(a, Pour) and a.start < until:
+            span = min(a.duration, until - a.start)
+            total += math.ceil(a.rate * 1e-3 * span / density / unit_volume) + 1
+    return total
+
+
+class _Sweep:
+    """Which actions are active (start ≤ t < start + duration) at t, for queries mostly in time order.
+
+    Actions are sorted by start once; a query moves a cursor forward over the starts and keeps the
+    started ones in a heap by end, so a run of increasing queries costs O((n + queries) log n). A
+    query earlier than the last one, or a change of the list, starts the sweep over.
+    """
+
+    def __init__(self, actions: list[Action]):
+        self.actions = actions
+        self.rebuild()
+
+    def rebuild(self) -> None:
+        acts = self.actions
+        self.order = sorted(range(len(acts)), key=lambda i: acts[i].start)
+        self.starts = [acts[i].start for i in self.order]
+        self.size = len(acts)
+        self._reset()
+
+    def _reset(self) -> None:
+        self.cursor = 0
+        self.heap: list[tuple[float, int]] = []
+        self.last = -math.inf
+
+    def appended(self) -> None:
+        """The list grew by one action at its end (the studio records one a tick)."""
+        i = len(self.actions) - 1
+        a = self.actions[i]
+        if self.size == i and (not self.starts or a.start >= self.starts[-1]):
+            self.order.append(i)
+            self.starts.append(a.start)
+            self.size += 1
+        else:
+            self.rebuild()
+
+    def active(self, t: float) -> list[int]:
+        if self.size != len(self.actions):
+            self.rebuild()
+        if t < self.last:
+            self._reset()
+        self.last = t
+        acts = self.actions
+        while self.cursor < self.size and self.starts[self.cursor] <= t:
+            i = self.order[self.cursor]
+            heapq.heappush(self.heap, (acts[i].start + acts[i].duration, i))
+            self.cursor += 1
+        while self.heap and self.heap[0][0] <= t:
+            heapq.heappop(self.heap)
+        return sorted(i for _, i in self.heap)
+
+    def starting_between(self, lo: float, hi: float) -> list[int]:
+        """Indices of the actions with lo < start < hi."""
+        if self.size != len(self.actions):
+            self.rebuild()
+        a, b = bisect.bisect_right(self.starts, lo), bisect.bisect_left(self.starts, hi)
+        return self.order[a:b]
+
+
 class EditSchedule:
     """The timed actions of one run, in world units, queried at host control times."""
 
@@ -54,42 +162,76 @@ class EditSchedule:
         self.extinction = (tuple(float(v) for v in np.median(particles.color, axis=0)) if particles.count
                            else DEFAULT_EXTINCTION)
         self._carry = [0.0] * len(actions)
+        self._sweep = _Sweep(self.actions)
         top = particles.domain.interior()[1][2]
         for a in actions:
             if isinstance(a, Pour) and a.height * self.wpp > top:
                 raise SandwarpError(f"edits: pour height {a.height:g} px ({a.height * self.wpp:.3g} m) is above "
                                     f"the domain's top ({top:.3g} m)")
 
+    def changed(self) -> None:
+        """The action list was changed in place (other than by appending): re-index it."""
+        self._sweep.rebuild()
+
     def check_overlaps(self, max_contacts: int) -> None:
-        """Refuse more smears and pours acting at once than the solver has contact slots for."""
-        moving = [a for a in self.actions if isinstance(a, (Smear, Pour))]
-        for a in moving:
-            at_once = sum(1 for b in moving if b.start <= a.start < b.start + b.duration)
-            if at_once > max_contacts:
-                raise SandwarpError(f"edits: {at_once} smears/pours act at t = {a.start:g} s; at most "
-                                    f"{max_contacts} may act at the same time")
+        """Refuse more smears and pours acting at once than the solver has contact slots for, or more than
+        ``MAX_FREEZES_AT_ONCE`` freezes at once (a sweep over the sorted starts and ends: n log n)."""
+        for kinds, limit, what in (((Smear, Pour), max_contacts, "smears/pours"),
+                                   ((Freeze,), MAX_FREEZES_AT_ONCE, "freezes")):
+            events = []
+            for a in self.actions:
+                if isinstance(a, kinds):
+                    events.append((a.start, 1))
+                    events.append((a.start + a.duration, 0))  # at the same time an end comes before a start
+            events.sort()
+            at_once = 0
+            for t, kind in events:
+                at_once += 1 if kind else -1
+                if at_once > limit:
+                    raise SandwarpError(f"edits: {at_once} {what} act at t = {t:g} s; at most {limit} may act at "
+                                        f"the same time")
 
-    def breakpoints(self) -> list[float]:
-        return sorted({t for a in self.actions for t in (a.start, a.start + a.duration)})
+    def breakpoints(self, lo: float = -math.inf, hi: float = math.inf) -> list[float]:
+        """Sorted starts and ends of the actions, those in [lo, hi] when given."""
+        return sorted({t for a in self.actions for t in (a.start, a.start + a.duration) if lo <= t <= hi})
 
-    def control_times(self) -> list[float]:
-        """Host update times inside every moving smear or pour, every CONTROL_DT."""
+    def control_times(self, lo: float | None = None, hi: float | None = None) -> list[float]:
+        """Host update times inside every moving smear or pour, every CONTROL_DT (those in [lo, hi] when
+        given, computed only for the actions that overlap it)."""
         out = []
-        for a in self.actions:
+        if lo is None or hi is None:
+            for a in self.actions:
+                if isinstance(a, (Smear, Pour)):
+                    first, step, n = _control_grid(a)
+                    out.extend(_control_value(a, first, step, k) for k in range(n))
+            return out
+        for i in sorted(set(self._sweep.active(lo)) | set(self._sweep.starting_between(lo, hi + 1e-9))):
+            a = self.actions[i]
             if isinstance(a, (Smear, Pour)):
-                out.extend(np.arange(a.start, a.start + a.duration, CONTROL_DT).tolist())
+                out.extend(_control_times_between(a, lo, hi))
         return out
 
-    def pour_particles(self) -> int:
-        """Particles all pours will emit (room the solver must reserve)."""
-        total = 0
-        for a in self.actions:
-            if isinstance(a, Pour):
-                total += math.ceil(a.rate * 1e-3 * a.duration / self.density / self.unit_volume) + 1
-        return total
+    def stops(self, frame_times, seconds: float):
+        """Every host stop of a run to ``seconds``, lazily: the frame times, the actions' starts and ends
+        and their control times, and ``seconds``, each rounded to 1 ns, sorted, each once."""
+        moving = [a for a in self.actions if isinstance(a, (Smear, Pour))]
+        sources = [iter(frame_times), iter(self.breakpoints()), iter([seconds])]
+        sources += [_control_times_until(a, seconds) for a in moving]
+        last = None
+        for t in heapq.merge(*sources):
+            if t > seconds:
+                continue
+            r = round(t, 9)
+            if r != last:
+                last = r
+                yield r
+
+    def pour_particles(self, until: float = math.inf) -> int:
+        """Particles all pours will emit up to time ``until`` (room the solver must reserve)."""
+        return pour_particle_count(self.actions, self.density, self.unit_volume, until)
 
     def active(self, t: float) -> list[tuple[int, Action]]:
-        return [(i, a) for i, a in enumerate(self.actions) if a.start <= t < a.start + a.duration]
+        return [(i, self.actions[i]) for i in self._sweep.active(t)]
 
     def _head(self, a: Smear | Pour, t: float):
         """World (x, y) of the moving head at time t and its velocity (m/s)."""
@@ -118,7 +260,9 @@ class EditSchedule:
 
     def emit(self, solver: MPMSolver, t0: float, t1: float, seed: int) -> None:
         """Emit the sand every pour released during [t0, t1] (placed where it is at t1)."""
-        for i, a in enumerate(self.actions):
+        candidates = sorted(set(self._sweep.active(t0)) | set(self._sweep.starting_between(t0, t1)))
+        for i in candidates:
+            a = self.actions[i]
             if not isinstance(a, Pour):
                 continue
             lo, hi = max(t0, a.start), min(t1, a.start + a.duration)
@@ -165,17 +309,26 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
     edits = list(edits or [])
     if not (math.isfinite(seconds) and seconds > 0):
         raise SandwarpError(f"simulate: seconds must be positive, got {seconds}")
-    if not (math.isfinite(fps) and fps > 0):
-        raise SandwarpError(f"simulate: fps must be positive, got {fps}")
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise SandwarpError(f"simulate: fps must be in (0, {MAX_FPS:g}], got {fps}")
+    n_frame_times = int(math.floor(seconds * fps + 1e-9)) + 1
+    if n_frame_times > MAX_FRAMES:
+        raise SandwarpError(f"simulate: {seconds:g} s at {fps:g} fps is {n_frame_times:,} frames; at most "
+                            f"{MAX_FRAMES:,} (lower --seconds or --fps)")
     unit = unit_volume(particles)
     schedule = EditSchedule(edits, particles, unit)
     schedule.check_overlaps(MAX_CONTACTS)
-    solver = MPMSolver(particles, config, device, capacity=particles.count + schedule.pour_particles())
     dom = particles.domain
+    if out_dir is not None:
+        h, w = dom.image_size
+        png = h * w * 3 // 2 + 4096  # a frame's PNG, generously (sand pictures compress to less)
+        need = (n_frame_times * png if frames else 0) + 3 * png + 64 * (particles.count + 1)
+        check_disk(Path(out_dir).absolute().parent, need, "simulate's frames and final state",
+                   "lower --seconds or --fps")
+    solver = MPMSolver(particles, config, device, capacity=particles.count + schedule.pour_particles(seconds))
     sigma = footprint_sigma(particles.positions, dom.image_size, dom.world_per_pixel) if particles.count else 1.0
-    frame_times = [k / fps for k in range(int(math.floor(seconds * fps + 1e-9)) + 1)]
-    stops = sorted({round(t, 9) for t in frame_times + schedule.breakpoints() + schedule.control_times() + [seconds]
-                    if t <= seconds})
+    frame_times = (k / fps for k in range(n_frame_times))
+    stops = schedule.stops(frame_times, seconds)
     wall0 = time.time()
     bar = progress_bar(total=round(seconds, 6), unit="s", desc="simulate", enabled=progress,
                        bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
@@ -188,11 +341,14 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
                                dom.image_size, dom.world_per_pixel, device, sigma)
         return beer_lambert(depth, solver.background)
 
+    def is_frame(t: float) -> bool:  # t is one of round(k / fps, 9), k < n_frame_times
+        k = round(t * fps)
+        return 0 <= k < n_frame_times and round(k / fps, 9) == t
+
     mass0 = float(particles.masses.sum())
     with (atomic_dir(out_dir) if out_dir is not None else contextlib.nullcontext(None)) as tmp:
         if tmp is not None and frames:
             (tmp / "frames").mkdir()
-        frame_set = {round(t, 9) for t in frame_times}
         n_frames = 0
         prev = 0.0
         try:
@@ -203,7 +359,7 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
                     prev = t
                 solver.set_contacts(schedule.contacts(t))
                 solver.set_freeze(*schedule.freeze(t))
-                if t in frame_set and tmp is not None and frames:
+                if tmp is not None and frames and is_frame(t):
                     save_png(tmp / "frames" / f"{n_frames:05d}.png", render())
                     n_frames += 1
             if prev < seconds:
@@ -242,13 +398,16 @@ def sim_frames(sim_dir: str | os.PathLike) -> tuple[list[Path], float]:
     if not record_path.is_file():
         raise SandwarpError(f"{sim_dir} is not a simulation folder (no sim.json; run `sandwarp simulate`)")
     try:
-        record = json.loads(record_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        record = safe_json.load_path(record_path, max_bytes=1 << 20)
+    except (OSError, safe_json.JSONLimitError) as exc:
         raise SandwarpError(f"cannot read {record_path}: {exc}") from None
     if not isinstance(record, dict) or record.get("format") != SIM_FORMAT:
-        raise SandwarpError(f"{record_path} has format {record.get('format') if isinstance(record, dict) else None!r}; "
-                            f"this sandwarp reads {SIM_FORMAT!r}")
+        fmt = record.get("format") if isinstance(record, dict) else None
+        raise SandwarpError(f"{record_path} has format {str(fmt)[:60]!r}; this sandwarp reads {SIM_FORMAT!r}")
+    fps = record.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= MAX_FPS:
+        raise SandwarpError(f"{record_path}: fps must be a number in (0, {MAX_FPS:g}]")
     paths = sorted((sim_dir / "frames").glob("*.png"))
     if not paths:
         raise SandwarpError(f"{sim_dir} has no frames (simulate wrote none)")
-    return paths, float(record["fps"])
+    return paths, float(fps)

@@ -9,7 +9,6 @@ ends exactly at t (the remaining steps of a batch are no-ops).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +19,7 @@ from sandwarp.kernels import mpm, sand_tools
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
+from sandwarp.resources import available_memory, check_memory
 from sandwarp.warp_bridge import init_warp
 
 MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
@@ -48,11 +48,32 @@ class Contact:
 def _free_memory(device: str) -> int:
     """Bytes free on ``device`` (host RAM for the CPU)."""
     if device == "cpu":
-        try:
-            return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            return 2**40
+        return available_memory()
     return int(wp.get_device(device).free_memory)
+
+
+def solver_memory(domain: Domain, particles: int, config: SimConfig, device: str) -> tuple[int, int]:
+    """(device bytes, host bytes) a solver (and a ``simulate`` around it) of ``particles`` needs;
+    on the CPU both are host memory and the first is 0."""
+    grid = domain.n_nodes * config.node_bytes
+    if device == "cpu":
+        return 0, grid + particles * max(config.host_particle_bytes, config.particle_bytes)
+    return grid + particles * config.particle_bytes, particles * max(0, config.host_particle_bytes
+                                                                     - config.particle_bytes)
+
+
+def check_solver_memory(domain: Domain, particles: int, config: SimConfig, device: str,
+                        fix: str = "lift with a smaller --budget, or shorten the pours") -> None:
+    """Refuse a solver that would not fit the device's or the host's memory (before allocating it)."""
+    dev_need, host_need = solver_memory(domain, particles, config, device)
+    nx, ny, nz = domain.resolution
+    what = f"simulating {particles:,} particles on a {nx}x{ny}x{nz} grid"
+    if dev_need:
+        free = _free_memory(device)
+        if dev_need > 0.8 * free:
+            raise SandwarpError(f"{what} needs {dev_need / 2**30:.2f} GiB on {device}; only {free / 2**30:.2f} GiB "
+                                f"free there ({fix})")
+    check_memory(host_need, what, fix)
 
 
 class MPMSolver:
@@ -87,12 +108,7 @@ class MPMSolver:
     # -- set-up ---------------------------------------------------------------------------
 
     def _check_memory(self) -> None:
-        need = self.domain.n_nodes * self.config.node_bytes + self.capacity * self.config.particle_bytes
-        free = _free_memory(self.device)
-        if need > 0.8 * free:
-            nx, ny, nz = self.domain.resolution
-            raise SandwarpError(f"domain {nx}x{ny}x{nz} with {self.capacity} particles needs "
-                                f"{need / 2**30:.2f} GiB; only {free / 2**30:.2f} GiB free on {self.device}")
+        check_solver_memory(self.domain, self.capacity, self.config, self.device)
 
     def _allocate(self, particles: Particles) -> None:
         dev, cap, m = self.device, self.capacity, particles.count

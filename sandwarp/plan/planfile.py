@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from sandwarp import safe_json
 from sandwarp.atomic import atomic_dir
 from sandwarp.errors import SandwarpError
 
@@ -310,7 +311,7 @@ def load_plan(path: str | os.PathLike, height: int | None = None, width: int | N
     if not path.is_file():
         raise SandwarpError(f"plan file not found: {path}")
     try:
-        doc = json.loads(path.read_text())
+        doc = safe_json.load_path(path)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SandwarpError(f"cannot read plan {path}: {exc}") from None
     if not isinstance(doc, dict):

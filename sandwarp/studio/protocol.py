@@ -17,12 +17,15 @@ frames (JPEG).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 
+from sandwarp import safe_json
+
 MAX_MESSAGE_BYTES = 64 * 1024  # a message larger than this is refused
 MAX_POINTS = 512  # pointer samples in one message
+MAX_DEPTH = 8  # nesting of a message (the deepest valid one, a pointer's points, is 3)
+MAX_NUMBER_CHARS = 32  # characters of one number literal
 TOOLS = ("smear", "pour", "wipe")
 SIMPLE_OPS = ("play", "pause", "undo", "reset", "save_state", "export_edits", "export_video", "process")
 
@@ -85,12 +88,19 @@ def _fields(msg: dict, required: set[str], optional: set[str] = frozenset()) -> 
         raise ProtocolError(f"{msg['op']}: missing {', '.join(missing)}")
     unknown = sorted(msg.keys() - required - optional - {"op"})
     if unknown:
-        raise ProtocolError(f"{msg['op']}: unknown field {', '.join(unknown)}")
+        raise ProtocolError(f"{msg['op']}: unknown field {', '.join(unknown)[:120]}")
+
+
+def _finite(v) -> bool:
+    try:
+        return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    except OverflowError:  # an int beyond any float
+        return False
 
 
 def _number(msg: dict, key: str, low: float, high: float, low_open: bool = False) -> float:
     v = msg[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if not _finite(v):
         raise ProtocolError(f"{msg['op']}: {key} must be a finite number")
     if v < low or v > high or (low_open and v == low):
         raise ProtocolError(f"{msg['op']}: {key} must be in {'(' if low_open else '['}{low:g}, {high:g}], got {v:g}")
@@ -104,11 +114,10 @@ def _points(msg: dict, limits: Limits) -> tuple[tuple[float, float], ...]:
     h, w = limits.image_size
     out = []
     for p in pts:
-        if (not isinstance(p, list) or len(p) != 2
-                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p)):
+        if not isinstance(p, list) or len(p) != 2 or not all(_finite(c) for c in p):
             raise ProtocolError("pointer: every point must be [x, y] finite numbers")
         if not (0 <= p[0] <= w and 0 <= p[1] <= h):
-            raise ProtocolError(f"pointer: point {p} is off the {w}x{h} px canvas")
+            raise ProtocolError(f"pointer: point [{p[0]:g}, {p[1]:g}] is off the {w}x{h} px canvas")
         out.append((float(p[0]), float(p[1])))
     return tuple(out)
 
@@ -120,19 +129,20 @@ def parse_message(data: str | bytes, limits: Limits) -> Command:
     if len(data.encode("utf-8", "surrogatepass")) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"message larger than {MAX_MESSAGE_BYTES} bytes")
     try:
-        msg = json.loads(data)
-    except (json.JSONDecodeError, RecursionError):
-        raise ProtocolError("message is not valid JSON") from None
+        msg = safe_json.loads(data, max_depth=MAX_DEPTH, max_number_chars=MAX_NUMBER_CHARS,
+                              max_bytes=MAX_MESSAGE_BYTES)
+    except safe_json.JSONLimitError as exc:
+        raise ProtocolError(f"message is not valid JSON within the limits: {exc}") from None
     if not isinstance(msg, dict) or not isinstance(msg.get("op"), str):
         raise ProtocolError("message must be a JSON object with a string op")
     op = msg["op"]
     if op == "pointer":
         phase = msg.get("phase")
-        if phase not in ("down", "move", "up"):
+        if not isinstance(phase, str) or phase not in ("down", "move", "up"):
             raise ProtocolError("pointer: phase must be down, move or up")
         if phase == "down":
             _fields(msg, {"phase", "points", "tool", "radius"}, {"strength", "rate"})
-            if msg["tool"] not in TOOLS:
+            if not isinstance(msg["tool"], str) or msg["tool"] not in TOOLS:
                 raise ProtocolError(f"pointer: tool must be one of {', '.join(TOOLS)}")
             settings = ToolSettings(
                 tool=msg["tool"], radius=_number(msg, "radius", 0.0, limits.max_radius, low_open=True),
@@ -153,7 +163,7 @@ def parse_message(data: str | bytes, limits: Limits) -> Command:
                             _number(msg, "speed_threshold", 0.0, limits.max_speed_threshold))
     if op == "view":
         _fields(msg, {"mode"})
-        if msg["mode"] not in ("top", "oblique"):
+        if not isinstance(msg["mode"], str) or msg["mode"] not in ("top", "oblique"):
             raise ProtocolError("view: mode must be top or oblique")
         return ViewMode(msg["mode"])
     if op in SIMPLE_OPS:

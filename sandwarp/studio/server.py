@@ -3,10 +3,16 @@
 Security: the page and the WebSocket answer only requests whose ``Host`` is one of the allowed
 host names at the bound port (127.0.0.1, localhost and ::1, plus any given), so another web site
 cannot reach the studio through DNS rebinding; the WebSocket also refuses any ``Origin`` but the
-studio's own.  Messages are parsed by ``protocol.parse_message`` (size-limited, validated); a
-refused message is answered with an error and the connection and the session go on.  Downloads
-are the files the session wrote, by name from the session's own list — the page never names a
-path.  Each client has its own outbox (the newest frame and a bounded list of messages), so a
+studio's own.  Bound to anything but a loopback address, the studio makes a random token (as
+Jupyter does) and answers no request without it — the page, the script, the downloads and the
+WebSocket alike (403): the URL it prints carries it as ``?token=…``; the page passes it on to
+the WebSocket and the download links, and a cookie for this port keeps it for the page's own
+requests.  On loopback no token is needed (one given is ignored).  At most ``MAX_CLIENTS`` pages
+connect at once.  Messages are parsed by ``protocol.parse_message`` (size-limited, depth- and
+number-limited JSON, validated); a refused message — or one the session has no room for while
+``MAX_QUEUED_COMMANDS`` wait ("busy") — is answered with an error and the connection and the
+session go on.  Downloads are the files the session wrote, by name from the session's own list —
+the page never names a path.  Each client has its own outbox (the newest frame and a bounded list of messages), so a
 slow or broken client drops frames or its connection without holding up the session or the
 others.
 """
@@ -15,7 +21,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hmac
+import ipaddress
 import logging
+import secrets
 import threading
 import weakref
 from collections import deque
@@ -30,7 +39,9 @@ from sandwarp.studio.session import Session
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 WILDCARDS = ("0.0.0.0", "::", "")  # bind addresses meaning every interface
-MAX_QUEUED_COMMANDS = 2000  # commands waiting for the session; beyond, the page is told to slow down
+MAX_QUEUED_COMMANDS = 256  # commands waiting for the session; beyond, the page is told the session is busy
+MAX_CLIENTS = 32  # WebSocket connections at once
+TOKEN_PARAM = "token"
 _STATIC = {"index.html": "text/html", "studio.js": "text/javascript"}
 log = logging.getLogger("sandwarp.studio")
 
@@ -87,7 +98,26 @@ class _Hub:
             getattr(client, method)(item)
 
 
-STATE = web.AppKey("studio", dict)  # {"port": the port the studio answers at, "hub": its _Hub}
+STATE = web.AppKey("studio", dict)  # {"port": the port the studio answers at, "hub": its _Hub, "token": …}
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address only this machine reaches (127.0.0.0/8, ::1, localhost)."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def new_token() -> str:
+    """A random access token (256 bits, URL-safe)."""
+    return secrets.token_urlsafe(32)
+
+
+def cookie_name(port: int | None) -> str:
+    return f"sandwarp-studio-token-{port}"
 
 
 def allowed_hosts(host: str, extra: Iterable[str] = ()) -> set[str]:
@@ -106,10 +136,24 @@ def _split_host(value: str) -> tuple[str, int | None]:
         return "", None
 
 
-def make_app(hosts: set[str], session: Session | None = None, port: int | None = None) -> web.Application:
+def make_app(hosts: set[str], session: Session | None = None, port: int | None = None,
+             token: str | None = None) -> web.Application:
     """The aiohttp application answering ``hosts`` at ``app[STATE]["port"]`` (``port``, or set by
     ``serve`` once bound).  Without a ``session`` the page shows the stage of its preparation
-    (``set_stage``) until ``attach`` gives it one."""
+    (``set_stage``) until ``attach`` gives it one.  With a ``token`` every request must carry it:
+    ``?token=``, an ``Authorization: token …`` header, or the cookie the page sets."""
+
+    def presented_token(request: web.Request) -> str | None:
+        if TOKEN_PARAM in request.query:
+            return request.query[TOKEN_PARAM]
+        auth = request.headers.get("Authorization", "")
+        if auth.lower().startswith("token "):
+            return auth[6:].strip()
+        return request.cookies.get(cookie_name(request.app[STATE]["port"]))
+
+    def token_ok(request: web.Request) -> bool:
+        given = presented_token(request)
+        return given is not None and hmac.compare_digest(given.encode("utf-8", "replace"), token.encode())
 
     def host_ok(request: web.Request) -> bool:
         name, p = _split_host(request.headers.get("Host", ""))
@@ -130,7 +174,16 @@ def make_app(hosts: set[str], session: Session | None = None, port: int | None =
     async def guard(request: web.Request, handler):
         if not host_ok(request):
             return web.Response(status=403, text="forbidden host\n")
+        if token is not None and not token_ok(request):
+            log.debug("studio: refused %s %s from %s without the token", request.method, request.path,
+                      request.remote)
+            return web.Response(status=403, text="this studio needs its token: open the URL it printed "
+                                                 "(…/?token=…)\n")
         response = await handler(request)
+        if token is not None and TOKEN_PARAM in request.query and request.path in ("/", "/index.html"):
+            response.set_cookie(cookie_name(request.app[STATE]["port"]), token, httponly=True, samesite="Strict",
+                                path="/")
+        response.headers.setdefault("Referrer-Policy", "no-referrer")
         response.headers.setdefault("X-Content-Type-Options", "nosniff")
         response.headers.setdefault("Cache-Control", "no-store")
         response.headers.setdefault(
@@ -146,7 +199,10 @@ def make_app(hosts: set[str], session: Session | None = None, port: int | None =
         name = request.match_info.get("name", "index.html")
         if name not in _STATIC:
             raise web.HTTPNotFound()
-        return web.Response(body=(static / name).read_bytes(), content_type=_STATIC[name], charset="utf-8")
+        body = (static / name).read_bytes()
+        if token is not None and name == "index.html":  # the script is fetched with the token too
+            body = body.replace(b'src="/studio.js"', f'src="/studio.js?{TOKEN_PARAM}={token}"'.encode())
+        return web.Response(body=body, content_type=_STATIC[name], charset="utf-8")
 
     async def download(request: web.Request) -> web.StreamResponse:
         session = state["session"]
@@ -158,10 +214,12 @@ def make_app(hosts: set[str], session: Session | None = None, port: int | None =
     async def socket(request: web.Request) -> web.StreamResponse:
         if not origin_ok(request):
             return web.Response(status=403, text="foreign origin\n")
+        hub = state["hub"]
+        if len(hub.clients) >= MAX_CLIENTS:
+            return web.Response(status=503, text=f"the studio serves at most {MAX_CLIENTS} pages at once\n")
         ws = web.WebSocketResponse(max_msg_size=4 * MAX_MESSAGE_BYTES, heartbeat=30.0)
         await ws.prepare(request)
         client = _Client(ws)
-        hub = state["hub"]
         hub.clients.add(client)
         if state["session"] is None:
             client.push_message({"type": "preparing", "stage": state["stage"]})
@@ -233,22 +291,30 @@ def _receive(session: Session | None, client: _Client, data) -> None:
         if session is None:
             raise ProtocolError("the studio is still preparing the sand")
         command = parse_message(data, session.limits)
-        if session.pending_commands() > MAX_QUEUED_COMMANDS:
-            raise ProtocolError("the session is busy: too many actions waiting")
+        if session.pending_commands() >= MAX_QUEUED_COMMANDS:
+            raise ProtocolError("busy: too many actions waiting; this one was dropped")
+        session.submit(command)
     except ProtocolError as exc:
         client.push_message({"type": "error", "message": str(exc)})
-        return
-    session.submit(command)
+    except Exception as exc:  # never let one message end the connection: say why it was refused
+        log.exception("studio: message refused")
+        client.push_message({"type": "error", "message": f"message refused ({type(exc).__name__})"})
 
 
 async def serve(session: Session | None, host: str, port: int, extra_hosts: Iterable[str] = (),
-                ready=None, stop: asyncio.Event | None = None) -> None:
+                ready=None, stop: asyncio.Event | None = None, token: str | None = None) -> None:
     """Serve at http://host:port until ``stop`` is set (or the task is cancelled).
 
     ``ready(app, url, port)`` is called once the socket is bound (``port`` 0 picks a free one);
-    without a ``session``, give one later with ``attach``.
+    without a ``session``, give one later with ``attach``.  Beyond loopback every request needs
+    ``token`` (a random one when None; ``url`` carries it); on loopback ``token`` is ignored.
     """
-    app = make_app(allowed_hosts(host, extra_hosts), session)
+    if is_loopback(host):
+        token = None
+    elif token is None:
+        token = new_token()
+    app = make_app(allowed_hosts(host, extra_hosts), session, token=token)
+    app[STATE]["token"] = token
     runner = web.AppRunner(app, handle_signals=False, access_log=None)
     try:
         await runner.setup()
@@ -257,8 +323,9 @@ async def serve(session: Session | None, host: str, port: int, extra_hosts: Iter
         bound = runner.addresses[0][1]
         app[STATE]["port"] = bound
         shown = f"[{host}]" if ":" in host else host
+        query = f"?{TOKEN_PARAM}={token}" if token is not None else ""
         if ready is not None:
-            ready(app, f"http://{shown}:{bound}/", bound)
+            ready(app, f"http://{shown}:{bound}/{query}", bound)
         await (stop.wait() if stop is not None else asyncio.Event().wait())
     finally:
         await runner.cleanup()
@@ -273,7 +340,8 @@ class StudioServer:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, extra_hosts: Iterable[str] = (),
-                 session: Session | None = None):
+                 session: Session | None = None, token: str | None = None):
+        self.token = None if is_loopback(host) else (token or new_token())
         self._args = (session, host, port, tuple(extra_hosts))
         self._bound = threading.Event()
         self._error: BaseException | None = None
@@ -284,7 +352,7 @@ class StudioServer:
         async def main():
             self._loop = asyncio.get_running_loop()
             self._stop = asyncio.Event()
-            await serve(*self._args, ready=self._ready, stop=self._stop)
+            await serve(*self._args, ready=self._ready, stop=self._stop, token=self.token)
 
         try:
             asyncio.run(main())

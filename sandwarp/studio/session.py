@@ -38,11 +38,12 @@ import numpy as np
 from sandwarp.atomic import write_text
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.edits import EDITS_FORMAT, Action, Pour, parse_edits
+from sandwarp.physics.edits import EDITS_FORMAT, MAX_ACTIONS, Action, Pour, parse_edits
 from sandwarp.physics.particles import Particles, save_particles
 from sandwarp.physics.render import footprint_sigma
 from sandwarp.physics.simulate import EditSchedule, unit_volume
 from sandwarp.physics.solver import SimulationError
+from sandwarp.resources import check_disk
 from sandwarp.strokes import Strokes
 from sandwarp.studio.frames import FrameRenderer, decode, encode
 from sandwarp.studio.live_solver import LiveSolver, SolverSnapshot
@@ -51,7 +52,14 @@ from sandwarp.studio.scene import pour_height_px, sand_depth_px
 
 STUDIO_FORMAT = "sandwarp.studio/1"
 OPEN_FREEZE = 1.0e6  # s: duration of a freeze still switched on (cut to its real length when recorded)
-MAX_VIDEO_FRAMES = 30 * 60 * 10  # tick frames kept for the session video (10 min at 30 fps)
+MAX_VIDEO_FRAMES = 30 * 60 * 10  # tick frames kept for the session video (10 min at 30 fps) …
+MAX_VIDEO_BYTES = 512 * 2**20  # … and at most this many bytes of them
+MAX_PENDING_POINTS = 2048  # pointer samples waiting to be played; beyond, they are thinned (coalesced)
+MAX_SAVED_STATES = 100  # save_state files one session writes
+SAVE_INTERVAL = 1.0  # s of wall time between two save_state, export_edits or export_video
+UNDO_BYTES = 1 * 2**30  # host memory the undo snapshots may take together
+STUDIO_BYTES_PER_PARTICLE = 360 + 2 * 160  # a simulate's worth (SimConfig.host_particle_bytes) + two snapshots
+SESSION_FILES = ("start.npz", "edits.json", "studio.json", "session.mp4")  # a session's own files (+ state_*.npz, fit/)
 log = logging.getLogger("sandwarp.studio")
 
 
@@ -64,10 +72,12 @@ class LiveEdits(EditSchedule):
     def append(self, action: Action) -> int:
         self.actions.append(action)
         self._carry.append(0.0)
+        self._sweep.appended()
         return len(self.actions) - 1
 
     def replace(self, index: int, action: Action) -> None:
         self.actions[index] = action
+        self.changed()
 
     def state(self) -> tuple[list[Action], list[float]]:
         return list(self.actions), list(self._carry)
@@ -75,10 +85,12 @@ class LiveEdits(EditSchedule):
     def set_state(self, state: tuple[list[Action], list[float]]) -> None:
         self.actions[:] = state[0]
         self._carry[:] = state[1]
+        self.changed()
 
     def remove_last(self) -> None:
         self.actions.pop()
         self._carry.pop()
+        self.changed()
 
 
 @dataclass
@@ -100,6 +112,18 @@ class _Checkpoint:
     tick: int
     stop_index: int
     video_frames: int
+
+
+def previous_session(out_dir: str | Path) -> list[str]:
+    """The files and folders of an earlier studio session in ``out_dir`` (empty: none, or no folder)."""
+    folder = Path(out_dir)
+    if not folder.is_dir():
+        return []
+    found = [name for name in SESSION_FILES if (folder / name).exists()]
+    found += sorted(p.name for p in folder.glob("state_*.npz"))
+    if (folder / "fit").is_dir():
+        found.append("fit/")
+    return found
 
 
 def action_to_json(action: Action) -> dict:
@@ -128,15 +152,23 @@ class Session:
         strokes: the fitted strokes, if any (for playing the drawing process).
         finger_speed: fastest the hand moves, m/s (faster drags are played out over more ticks).
         max_fps: most frames streamed per wall second.
-        undo_depth: snapshots kept for undo.
+        undo_depth: snapshots kept for undo (fewer when they would take more than ``UNDO_BYTES``).
         config: solver settings (the batch size only sets how often the loop can look up).
+        overwrite: replace the files of an earlier session in ``out_dir`` (edits.json, studio.json and
+            session.mp4 are removed, start.npz rewritten; saved states are kept and numbered on).
+            Without it a folder holding an earlier session is refused (SandwarpError): nothing of the
+            user's is ever deleted unasked.
     """
 
     def __init__(self, particles: Particles, out_dir: str | Path, device: str = "cpu",
                  view_size: tuple[int, int] | None = None, fps: float = 30.0, strokes: Strokes | None = None,
                  finger_speed: float = 1.0, max_fps: float = 30.0, undo_depth: int = 20,
-                 config: SimConfig | None = None):
+                 config: SimConfig | None = None, overwrite: bool = False):
         particles.validate()
+        earlier = [name for name in previous_session(out_dir) if name != "fit/"]
+        if earlier and not overwrite:
+            raise SandwarpError(f"{out_dir} holds an earlier studio session ({', '.join(earlier[:4])}"
+                                f"{', …' if len(earlier) > 4 else ''}); choose another --out, or pass --overwrite")
         if not (math.isfinite(fps) and fps > 0 and finger_speed > 0 and max_fps > 0 and undo_depth >= 1):
             raise SandwarpError("studio: fps, finger speed and max fps must be positive, undo depth ≥ 1")
         self.start_particles = particles
@@ -165,8 +197,9 @@ class Session:
         self.renderer = FrameRenderer(self.solver, self.view_size, sigma)
         self.files: dict[str, Path] = {}
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        for stale in ("edits.json", "studio.json", "session.mp4"):  # an earlier session's, of another start.npz
-            (self.out_dir / stale).unlink(missing_ok=True)
+        if overwrite:  # asked for: an earlier session's record, of another start.npz, would not replay
+            for stale in ("edits.json", "studio.json", "session.mp4"):
+                (self.out_dir / stale).unlink(missing_ok=True)
         save_particles(self.out_dir / "start.npz", particles)
         self.files["start.npz"] = self.out_dir / "start.npz"
         self.listeners: list[tuple[Callable[[bytes], None], Callable[[dict], None]]] = []
@@ -181,8 +214,13 @@ class Session:
         self._process = None
         self._saved = max((int(p.stem[6:]) for p in self.out_dir.glob("state_*.npz") if p.stem[6:].isdigit()),
                           default=0)
+        self._saved_now = 0  # states this session wrote
+        self._last_write: dict[str, float] = {}  # op → wall time of its last file
+        self._busy_noticed = False
         self._init_clock()
         self._initial = self._checkpoint()
+        per_snapshot = max(1, self._initial.solver.nbytes)
+        self.undo_depth = max(1, min(self.undo_depth, UNDO_BYTES // per_snapshot))
 
     # -- state ---------------------------------------------------------------------------
 
@@ -195,7 +233,9 @@ class Session:
         self._gesture: _Gesture | None = None
         self._open_freeze: int | None = None
         self._undo: list[_Checkpoint] = []
-        self._video: list[bytes] = []
+        if getattr(self, "_video", None) is None:
+            self._video = _FrameSpool(self.out_dir)
+        self._video.truncate(0)
         self._video_frame()
 
     def tick_time(self, k: int) -> float:
@@ -220,7 +260,7 @@ class Session:
         self.schedule.set_state(cp.edits)
         self._open_freeze = cp.open_freeze
         self.tick, self.stop_index = cp.tick, cp.stop_index
-        del self._video[cp.video_frames:]
+        self._video.truncate(cp.video_frames)
         self._stops, self._in_tick, self._gesture = [], False, None
         self._prev = self.tick_time(self.tick)
 
@@ -256,18 +296,41 @@ class Session:
 
     def _pointer(self, p: Pointer) -> None:
         if p.phase == "down":
+            if len(self.schedule.actions) >= MAX_ACTIONS:
+                raise SandwarpError(f"this session has recorded {MAX_ACTIONS:,} actions, the most an edits.json "
+                                    f"holds: export it, then start a new session")
             if not self.playing:
                 self.playing = True
                 self._notice("playing")
             self._push_undo()
             self._gesture = _Gesture(p.settings, p.points[0], deque(p.points[1:]))
+            self._busy_noticed = False
+            self._bound_pending(self._gesture)
             return
         g = self._gesture
         if g is None:
             return  # a move or release after an undo or reset: nothing to continue
         g.pending.extend(p.points)
+        self._bound_pending(g)
         if p.phase == "up":
             g.released = True
+
+    def _bound_pending(self, g: _Gesture) -> None:
+        """Keep at most MAX_PENDING_POINTS samples waiting: when the hand runs ahead of the sand, every
+        other sample is dropped (the last kept), and the page is told once a gesture that it is busy."""
+        if len(g.pending) <= MAX_PENDING_POINTS:
+            return
+        while len(g.pending) > MAX_PENDING_POINTS // 2:
+            pts = list(g.pending)
+            g.pending = deque(pts[1::2] if len(pts) % 2 == 0 else pts[1::2] + [pts[-1]])
+        if not self._busy_noticed:
+            self._busy_noticed = True
+            self._notice("busy: the hand is far ahead of the sand; its path is thinned")
+
+    def pending_points(self) -> int:
+        """Pointer samples waiting to be played (read from any thread; approximate)."""
+        g = self._gesture
+        return len(g.pending) if g is not None else 0
 
     def _freeze(self, f: FreezeToggle) -> None:
         self._push_undo()
@@ -313,7 +376,22 @@ class Session:
         self._notice("reset to the starting sand")
         self._publish_frame(force=True)
 
+    def _may_write(self, op: str) -> None:
+        """Refuse a file-writing op asked for again within SAVE_INTERVAL s of wall time."""
+        now = time.monotonic()
+        last = self._last_write.get(op)
+        if last is not None and now - last < SAVE_INTERVAL:
+            raise SandwarpError(f"{op}: at most one every {SAVE_INTERVAL:g} s; try again in a moment")
+        self._last_write[op] = now
+
     def _op_save_state(self) -> None:
+        if self._saved_now >= MAX_SAVED_STATES:
+            raise SandwarpError(f"save_state: this session has saved {MAX_SAVED_STATES} states, the most it may; "
+                                f"start a new session to save more")
+        self._may_write("save_state")
+        n = self.solver.n_active
+        check_disk(self.out_dir, 64 * n + 4096, "save_state", "free some disk")
+        self._saved_now += 1
         self._saved += 1
         name = f"state_{self._saved:03d}.npz"
         save_particles(self.out_dir / name, self.solver.to_particles(
@@ -321,6 +399,7 @@ class Session:
         self._offer(name, "state")
 
     def _op_export_edits(self) -> None:
+        self._may_write("export_edits")
         seconds, data = self.record()
         write_text(self.out_dir / "edits.json", json.dumps(data, indent=1))
         command = f"sandwarp simulate start.npz --edits edits.json --seconds {seconds!r} --fps {self.fps:g} -o replay"
@@ -335,7 +414,10 @@ class Session:
         if len(self._video) < 2:
             self._notice("the session is too short for a video yet")
             return
-        frames = (decode(f) for f in list(self._video))
+        self._may_write("export_video")
+        h, w = self.view_size
+        check_disk(self.out_dir, len(self._video) * h * w // 4 + 2**20, "export_video", "free some disk")
+        frames = (decode(f) for f in self._video.frames())
         write_video(frames, self.out_dir / "session.mp4", fps=self.fps, total=len(self._video), progress=False)
         self._offer("session.mp4", "video")
 
@@ -417,7 +499,9 @@ class Session:
                 self.solver.reserve(self.start_particles.count + self.schedule.pour_particles())
         self.solver.set_contacts(self.schedule.contacts(t0))
         self.solver.set_freeze(*self.schedule.freeze(t0))
-        candidates = self.schedule.breakpoints() + self.schedule.control_times() + [(self.tick + 1) / self.fps]
+        lo, hi = t0 - 1e-9, t1 + 1e-9  # _between keeps those in (t0, t1] once rounded
+        candidates = (self.schedule.breakpoints(lo, hi) + self.schedule.control_times(t0, t1)
+                      + [(self.tick + 1) / self.fps])
         self._stops = sorted(set(_between(candidates, t0, t1)))
         self._prev = t0
         self._in_tick = True
@@ -448,7 +532,7 @@ class Session:
 
     def _video_frame(self) -> None:
         rgb = self.renderer.render("top")
-        if len(self._video) < MAX_VIDEO_FRAMES:
+        if len(self._video) < MAX_VIDEO_FRAMES and self._video.nbytes < MAX_VIDEO_BYTES:
             self._video.append(encode(rgb, ".png"))
         self._publish_frame(rgb if self.view == "top" else None)
 
@@ -577,6 +661,52 @@ class Session:
             self._thread.join(timeout=30)
         if self._process is not None:
             self._process.close()
+
+
+class _FrameSpool:
+    """The session video's tick frames (PNG bytes), kept in an unnamed temporary file on the session folder's
+    disk, not in memory: only their offsets are held (so a long session's memory stays flat)."""
+
+    def __init__(self, folder: Path):
+        import tempfile
+
+        self._file = tempfile.TemporaryFile(dir=folder, prefix=".session-frames-")
+        self._ends: list[int] = []
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._ends)
+
+    @property
+    def nbytes(self) -> int:
+        return self._ends[-1] if self._ends else 0
+
+    def append(self, data: bytes) -> None:
+        with self._lock:
+            self._file.seek(self.nbytes)
+            self._file.write(data)
+            self._ends.append(self.nbytes + len(data))
+
+    def truncate(self, n: int) -> None:
+        """Keep the first ``n`` frames."""
+        with self._lock:
+            del self._ends[n:]
+            self._file.truncate(self.nbytes)
+
+    def frames(self):
+        """The frames' bytes, first to last (those present when called)."""
+        with self._lock:
+            ends = list(self._ends)
+        start = 0
+        for end in ends:
+            with self._lock:
+                self._file.seek(start)
+                data = self._file.read(end - start)
+            yield data
+            start = end
+
+    def close(self) -> None:
+        self._file.close()
 
 
 def _quietly(fn, *args) -> None:

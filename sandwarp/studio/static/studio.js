@@ -9,6 +9,9 @@ const studio = { frames: 0, status: null, hello: null, files: {}, errors: [] };
 window.studio = studio;  // read by the end-to-end test and handy in the console
 
 let ws = null;
+// Beyond loopback the studio needs the token of the URL it printed (?token=…) on every request.
+const token = new URLSearchParams(location.search).get("token");
+const withToken = (url) => token ? `${url}${url.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : url;
 let imageSize = [128, 128];  // picture (H, W) in px: the coordinates of every action
 let playing = true;
 let view = "top";
@@ -78,7 +81,7 @@ function onFile(f) {
     a.id = "file-" + f.kind;
     $("files").append(a);
   }
-  a.href = f.url;
+  a.href = withToken(f.url);
   a.download = f.name;
   a.textContent = `download ${f.name}`;
   log(f.replay ? `wrote ${f.name}; replay: ${f.replay}` : `wrote ${f.name}`);
@@ -96,7 +99,7 @@ async function onFrame(data) {
 }
 
 function connect() {
-  ws = new WebSocket(`ws://${location.host}/ws`);
+  ws = new WebSocket(withToken(`ws://${location.host}/ws`));
   ws.binaryType = "arraybuffer";
   ws.onmessage = (ev) => {
     if (typeof ev.data !== "string") { onFrame(ev.data); return; }
