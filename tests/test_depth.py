@@ -87,3 +87,10 @@ def test_layer_names_round_trip_and_default_and_are_checked(tmp_path):
     with pytest.raises(SandwarpError, match="layer name"):
         load_plan(tmp_path / "p")
     assert LAYER_NAMES == ("backdrop", "ground", "subject", "detail")
+
+
+@pytest.mark.parametrize("shape", [(8, 40), (3, 192), (192, 3), (5, 5)])
+def test_planning_thin_and_tiny_images(shape):
+    image = np.random.default_rng(0).random(shape + (3,)).astype(np.float32)
+    plan = make_plan(image)
+    assert np.all(plan.masks().sum(axis=0) == 1)

@@ -128,7 +128,7 @@ def find_horizon(features: np.ndarray, keep: np.ndarray | None = None) -> int | 
     head = _segment_cost(profile, ones)
     tail = _segment_cost(profile[::-1], ones)[::-1]
     whole = head[-1]
-    lo, hi = int(HORIZON_RANGE[0] * h), int(HORIZON_RANGE[1] * h)
+    lo, hi = max(2, int(HORIZON_RANGE[0] * h)), min(h - 2, int(HORIZON_RANGE[1] * h))
     if hi - lo < 2 or whole <= 1e-9:
         return None
     split = head[lo - 1:hi - 1] + tail[lo:hi]  # rows < y above, rows ≥ y below
