@@ -1,6 +1,15 @@
-"""sandwarp: a sand-painting process from one image (SandSim on NVIDIA Warp)."""
+"""sandwarp: a sand-painting process from one image (SandSim on NVIDIA Warp).
 
-from sandwarp import warp_bridge as _warp_bridge  # noqa: F401  (quiets Warp before any kernel module loads)
-from sandwarp.splat import composite, splat_density
+``splat_density`` and ``composite`` (``sandwarp.splat``) load torch and Warp on first use, so
+``import sandwarp`` is instant and the command line can answer Ctrl-C during those seconds.
+"""
 
 __all__ = ["composite", "splat_density"]
+
+
+def __getattr__(name: str):
+    if name in __all__:
+        from sandwarp import splat
+
+        return getattr(splat, name)
+    raise AttributeError(f"module 'sandwarp' has no attribute {name!r}")

@@ -162,3 +162,9 @@ def test_spectral_residual_agrees_with_opencv():
         ours = spectral_residual_saliency(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255)
         assert ok and ours.shape == reference.shape and 0 <= ours.min() and ours.max() <= 1
         assert np.corrcoef(reference.ravel(), ours.ravel())[0, 1] > 0.8
+
+
+def test_the_entry_point_loads_torch_and_warp_only_inside_its_interrupt_guard():
+    code = "import sys, sandwarp, sandwarp.cli.main; print('torch' in sys.modules, 'warp' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.split() == ["False", "False"], r.stderr
