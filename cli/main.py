@@ -21,6 +21,7 @@ def app() -> None:
 
 
 def _register() -> None:
+    from sandwarp.cli.batch import batch
     from sandwarp.cli.evaluate import evaluate
     from sandwarp.cli.fit import fit
     from sandwarp.cli.physics import lift, simulate
@@ -29,7 +30,7 @@ def _register() -> None:
     from sandwarp.cli.studio import studio
     from sandwarp.cli.video import render_video
 
-    for command in (run, plan, fit, render_video, lift, simulate, evaluate, studio):
+    for command in (run, batch, plan, fit, render_video, lift, simulate, evaluate, studio):
         app.add_command(command)
 
 

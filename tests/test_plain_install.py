@@ -21,7 +21,7 @@ from sandwarp.plan.saliency import spectral_residual_saliency
 from sandwarp.progress import LogProgress, progress_bar
 from sandwarp.strokes import KERNEL_PROFILE, load_strokes, save_strokes
 
-COMMANDS = ["run", "plan", "fit", "render-video", "lift", "simulate", "evaluate", "studio"]
+COMMANDS = ["run", "batch", "plan", "fit", "render-video", "lift", "simulate", "evaluate", "studio"]
 
 
 def sandwarp(*args):
