@@ -11,11 +11,13 @@ import pytest
 import skimage.data
 import torch
 from PIL import Image
+from test_topology import line, strokes_from
 
 from sandwarp.cli.options import fit_config_from_options
 from sandwarp.fit.api import fit_image, prepare_target, seed_regions
 from sandwarp.fit.engine import Fitter
 from sandwarp.fit.losses import geometry_loss
+from sandwarp.fit.topology import apply_topology
 from sandwarp.images import resize_long_side
 from sandwarp.plan import make_plan
 from sandwarp.render import render_density
@@ -113,15 +115,25 @@ def test_sr_fit_reconstruction_is_additive(fits):
         assert (dense > sparse) == sand_brightens, (dense, sparse)
 
 
+def must_split_and_merge():
+    """Host strokes a topology pass must change: one with a 27 px gap (split at 2σ = 4 px) and two
+    that run on end to end 3 px apart (merged)."""
+    return strokes_from([line(0, 0, 1, 0, 4) + line(30, 0, 1, 0, 3), line(0, 20, 1, 0, 4), line(6, 20, 1, 0, 4)])
+
+
 def test_sm_no_strokes_merged_while_full_merges(fits):
-    assert fits["full"].summary["topology"]["strokes_merged"] > 0
+    topology = {name: config(**flags).topology for name, flags in (("full", {}), ("SM", {"no_stroke_merge": True}))}
+    full = apply_topology(must_split_and_merge(), topology["full"], late=False)[3]
+    sm = apply_topology(must_split_and_merge(), topology["SM"], late=False)[3]
+    assert full.strokes_merged > 0 and sm.strokes_merged == 0 and sm.splits > 0  # only merging is off
     assert fits["SM"].summary["topology"]["strokes_merged"] == 0
-    assert fits["SM"].summary["topology"]["splits"] > 0  # only merging is off
     assert fits["SM"].summary["config"]["topology"]["merge"] is False
 
 
 def test_ss_no_splits_while_full_splits(fits):
-    assert fits["full"].summary["topology"]["splits"] > 0
+    full = apply_topology(must_split_and_merge(), config().topology, late=False)[3]
+    ss = apply_topology(must_split_and_merge(), config(no_stroke_split=True).topology, late=False)[3]
+    assert full.splits > 0 and ss.splits == 0 and ss.strokes_merged > 0  # only splitting is off
     assert fits["SS"].summary["topology"]["splits"] == 0
     assert fits["SS"].summary["config"]["topology"]["split"] is False
     assert fits["SS"].summary["config"]["topology"]["merge"] is True

@@ -70,3 +70,27 @@ def test_unwritable_output_and_bad_device(tmp_path, photo):
     assert r.returncode == 1 and error_line(r).startswith("Error: ")
     r = sandwarp("fit", photo, "-o", tmp_path / "o", "--iterations", 0)
     assert r.returncode == 2  # usage error (click)
+
+
+class _Payload:
+    """Pickles to a shell command: what a crafted checkpoint.pt would run if it were unpickled freely."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_resume_refuses_a_crafted_checkpoint_without_running_it(tmp_path, photo):
+    import torch
+
+    out = tmp_path / "out"
+    out.mkdir()
+    marker = tmp_path / "ran"
+    torch.save({"format": "sandwarp.checkpoint/2", "leaves": _Payload(marker)}, out / "checkpoint.pt")
+    r = sandwarp("fit", photo, "-o", out, "--size", 48, "--iterations", 4, "--device", "cpu", "--resume")
+    assert r.returncode == 1 and error_line(r).startswith("Error: refusing checkpoint"), r.stderr
+    assert "Traceback" not in r.stderr and not marker.exists()

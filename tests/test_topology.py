@@ -64,3 +64,45 @@ def test_full_pass_composes_source_maps():
     assert report.pruned == 1 and report.splits == 1
     assert np.allclose(out.means, s.means[point_src])
     assert list(stroke_src) == [0, 0]
+
+
+def test_append_strokes_marks_new_rows():
+    from sandwarp.fit.topology import append_strokes
+
+    s = strokes_from([line(0, 0, 1, 0, 3), line(0, 5, 1, 0, 2)])
+    new = strokes_from([line(9, 9, 1, 0, 4)])
+    out, point_src, stroke_src = append_strokes(s, new)
+    assert list(out.offsets) == [0, 3, 5, 9] and out.n_strokes == 3
+    assert list(point_src) == [0, 1, 2, 3, 4, -1, -1, -1, -1] and list(stroke_src) == [0, 1, -1]
+    assert np.array_equal(out.means[5:], new.means)
+
+
+def test_pruned_kernels_are_reseeded_where_sand_is_missing_with_fresh_moments():
+    import torch
+
+    from sandwarp.fit.config import preset_config
+    from sandwarp.fit.engine import Fitter
+    from sandwarp.fit.init import SeedRegion
+    from sandwarp.stylize import ABSORPTION, LIGHT_TABLE
+
+    h, w = 48, 96
+    target = np.tile(LIGHT_TABLE.astype(np.float32), (h, w, 1))
+    target[:, : w // 2] *= 0.3  # the left half needs sand, the right half none
+    right = np.zeros((h, w), bool)
+    right[:, w // 2 + 12:] = True
+    cfg = preset_config("preview", size=96, strokes=20, points=6, iterations=100)
+    f = Fitter(target, LIGHT_TABLE, ABSORPTION, cfg, "cpu", [SeedRegion(right, 20, region=3)])
+    f.step()
+    with torch.no_grad():
+        f.params.opacity_logits[:10] = -12.0  # these ten strokes get pruned
+    report = f.apply_topology()
+    assert report.pruned == 10 and report.reseeded == 60 // 3  # 60 freed kernels, curves of 3 points
+    assert f.params.n_points <= f.kernel_budget == 120
+    offsets = f.params.offsets.numpy()
+    new_points = f.params.means_px().detach().numpy()[offsets[-report.reseeded - 1]:]
+    assert np.mean(new_points[:, 0] < w / 2) > 0.9
+    assert np.all(f.params.region[-report.reseeded:] == -1)  # seeded outside the plan's regions
+    for name in ("means", "log_scales"):
+        state = f.optimizer.state[name]["exp_avg_sq"]
+        rows = slice(offsets[-report.reseeded - 1], None) if name == "means" else slice(-report.reseeded, None)
+        assert torch.all(state[rows] == 0) and torch.any(state[: 10] != 0)

@@ -72,9 +72,18 @@ class Adan:
         return self.lrs[name] * self.config.gamma ** ((iteration - 1) // self.config.step_size)
 
     def remap(self, name: str, rows: np.ndarray) -> None:
-        """Row r of ``name``'s new parameter takes the state of row ``rows[r]`` of the old one."""
-        index = torch.as_tensor(rows, dtype=torch.long, device=self.step_count.device)
-        self.state[name] = {k: v[index].contiguous() for k, v in self.state[name].items()}
+        """Row r of ``name``'s new parameter takes the state of row ``rows[r]`` of the old one;
+        ``rows[r] = −1`` starts a new row with zero moments (a stroke seeded by topology)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        index = torch.as_tensor(np.maximum(rows, 0), dtype=torch.long, device=self.step_count.device)
+        fresh = torch.as_tensor(rows < 0, device=self.step_count.device)
+        self.state[name] = {k: self._fresh_rows(v[index], fresh) for k, v in self.state[name].items()}
+
+    @staticmethod
+    def _fresh_rows(state: torch.Tensor, fresh: torch.Tensor) -> torch.Tensor:
+        """``state`` with the rows flagged in (R,) bool ``fresh`` zeroed, contiguous."""
+        keep = (~fresh).to(state.dtype).view(-1, *([1] * (state.dim() - 1)))
+        return (state * keep).contiguous()
 
     def state_dict(self) -> dict:
         return {"step": int(self.step_count.item()),

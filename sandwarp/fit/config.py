@@ -25,6 +25,11 @@ class TopologyConfig:
         late_prune_factor: in the last third of the topology phase, the opacity threshold is
             multiplied by this ("more pruning late").
         merge, split: switches for the ablations (SM, SS).
+        reseed: every pass tops the kernels up to the budget ``strokes × points`` (kernels freed
+            by pruning and point merging, or saved by sweeps' fewer points) with short curves
+            where adding sand lowers the error most, along the local edge, starting faint: the
+            kernel budget is spent where the error is.
+        reseed_fraction: a reseeded curve has this fraction of the initial curves' points.
     """
 
     every: int = 100
@@ -41,6 +46,8 @@ class TopologyConfig:
     late_prune_factor: float = 2.0
     merge: bool = True
     split: bool = True
+    reseed: bool = True
+    reseed_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -56,16 +63,42 @@ class FitConfig:
         iterations: optimisation steps.
         lr: Adan base learning rate (paper: 0.005); per-parameter multipliers below.
         lr_means, lr_angles, lr_scales, lr_opacity: multipliers of ``lr`` for kernel centres
-            (in units of the image's long side), angles (rad), log σ and opacity logits.
+            (in units of the image's long side), angles (rad), the raw scale parameters (ρ, λ) of
+            ``ScaleBounds`` (λ ≈ log σ, ρ ≈ log aspect / log 4: one step moves σ about as a
+            step in log σ did) and opacity logits.
         lr_step_fraction, lr_gamma: StepLR decays the rate by ``lr_gamma`` every
             ``lr_step_fraction`` × iterations.
         spring_weight, smooth_weight: λ of the spring and smoothness energies (paper: 0.01, 0.3).
             Energies are summed over each stroke's terms and over strokes, with positions in
             units of the image's long side; the reconstruction term is the mean squared error
             over pixels and channels. Both are therefore resolution-independent.
-        background_radius_px, background_radius_weight: background strokes are pulled toward
-            σ = 15 px with weight 0.1 on (log σ/15)², averaged over strokes (paper).
-        horizontal_weight: background kernels toward horizontal, weight 1.0 on sin²θ (paper).
+        trickle_px: the narrowest σ of any kernel, px at 512 px: sand runs from the funnel or the
+            fingers in a trickle about this wide, so nothing finer can be laid. Bounded by the
+            parameterisation (``ScaleBounds``), not by a penalty.
+        max_aspect: the largest σ_long/σ_short of one kernel (dimensionless): a single pour of
+            sand is at most about this elongated; a longer line comes from its stroke's curve.
+        background_radius_px, background_radius_weight: the broad-stroke prior's radius term:
+            a background stroke's width σ_short is pulled toward 15 px and its kernels' length
+            σ_long toward ``sweep_aspect`` × 15 px, weight 0.1 on each (log σ/σ_target)²,
+            averaged over strokes (the paper's term, on a kernel elongated along its curve).
+        sweep_aspect: σ_long/σ_short of a background kernel under the prior (dimensionless):
+            sweeps are bands of kernels lying along the curve, so that neighbouring points
+            overlap (the stroke stays one stroke) and no single kernel needs to be long.
+        horizontal_weight: background kernels' long axes and their curves' chords toward
+            horizontal, weight 1.0 on sin²θ (paper), each averaged over the stroke.
+        sweep_weight, sweep_ratio: background strokes keep at least ``sweep_ratio`` times their
+            width in length (arc + 2σ_long ≥ sweep_ratio · 2σ_short) and their points at least
+            ``init_spacing`` σ_long apart: weight on each squared relative shortfall, so the
+            spring energy cannot gather a sweep into a blob of stacked kernels.
+        prior_detail_px: σ, px at 512 px, of the window over which the target's detail is
+            averaged to decide where the broad-stroke prior applies.
+        prior_tolerance: the local detail (mean squared difference between the target and its
+            blur at ``background_radius_px``, colours in [0, 1]) at which the prior's weight has
+            fallen to 1/e: weight = exp(−detail / tolerance), 1 on a smooth backdrop, → 0 where
+            a broad stroke would blur detail (an object in the back). 3e-4 is the squared error
+            of a 35-dB fit: where blurring would lose more than that, the prior mostly yields,
+            so the plan-aware fit stays about as close to the target as one without a plan
+            (preview preset on skimage photographs; 1e-3 cost 0.8 dB on coffee).
         init_coverage: initial σ of every kernel as a multiple of sqrt(image area / kernels)
             (so the initial kernels tile the canvas at any size and count); init_opacity: initial α;
         init_spacing: initial distance between neighbouring points of a curve, in σ.
@@ -100,6 +133,13 @@ class FitConfig:
     background_radius_px: float = 15.0
     background_radius_weight: float = 0.1
     horizontal_weight: float = 1.0
+    sweep_aspect: float = 2.0
+    sweep_weight: float = 1.0
+    sweep_ratio: float = 3.0
+    trickle_px: float = 0.8
+    max_aspect: float = 4.0
+    prior_detail_px: float = 12.0
+    prior_tolerance: float = 3e-4
     init_coverage: float = 0.6
     init_opacity: float = 0.15
     init_spacing: float = 0.8

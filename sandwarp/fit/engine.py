@@ -9,17 +9,20 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter
 
 from sandwarp.fit.adan import Adan, AdanConfig
 from sandwarp.fit.config import FitConfig, TopologyConfig
 from sandwarp.fit.graph import StepGraph
-from sandwarp.fit.init import SeedRegion, init_strokes
-from sandwarp.fit.losses import background_loss, geometry_loss, reconstruction_loss
-from sandwarp.fit.params import StrokeParams
-from sandwarp.fit.topology import HostStrokes, TopologyReport, apply_topology
+from sandwarp.fit.init import SeedRegion, base_sigma, edge_tangents, init_strokes, sample_seeds, straight_curves
+from sandwarp.fit.losses import (background_loss, detail_smoothness, geometry_loss, reconstruction_loss,
+                                 stroke_smoothness)
+from sandwarp.fit.params import ScaleBounds, StrokeParams
+from sandwarp.fit.topology import HostStrokes, TopologyReport, append_strokes, apply_topology
 from sandwarp.splat import PairCapacity, composite, composite_additive, point_strokes, splat_density
 
 REFERENCE_SIZE = 512  # pixel thresholds and radii of the config refer to a fit of this long side
+RESEED_OPACITY = 0.05  # α of a reseeded stroke: faint at first, so that a pass does not set the fit back
 
 LR_MULTIPLIERS = {"means": "lr_means", "angles": "lr_angles", "log_scales": "lr_scales",
                   "opacity_logits": "lr_opacity"}
@@ -62,25 +65,42 @@ class Fitter:
         self.px_scale = max(self.height, self.width) / REFERENCE_SIZE
         self.iteration = 0
         self.stats = FitStats()
+        self.scale_bounds = ScaleBounds(config.trickle_px * self.px_scale, config.max_aspect)
+        self.smoothness = detail_smoothness(target, config.background_radius_px * self.px_scale,
+                                            config.prior_detail_px * self.px_scale, config.prior_tolerance)
+        self.sigma0 = base_sigma(config, self.height, self.width)
+        self.tangents = edge_tangents(target, self.sigma0)
+        self.region_map, self.background_map = region_maps(regions, self.height, self.width)
         rng = np.random.default_rng(config.seed)
-        init = init_strokes(config, self.height, self.width, rng, regions)
+        init = init_strokes(config, self.height, self.width, rng, regions, self.smoothness)
+        self.kernel_budget = config.strokes * config.points  # reseeding refills the kernels up to this
         if self.device.type == "cpu":
             # Warp's CPU backend is single-threaded and the tensors are small: torch's thread pool
             # spinning beside it cost 5x per iteration on a busy 2-core machine (56 vs 312 ms)
             torch.set_num_threads(1)
         self._graph: StepGraph | None = None
         self._capture_stream: torch.cuda.Stream | None = None
-        self._set_params(StrokeParams.create(**init, unit_px=max(self.height, self.width), device=device))
+        self._set_params(StrokeParams.create(**init, unit_px=max(self.height, self.width), bounds=self.scale_bounds,
+                                             device=device))
         step_size = max(1, int(config.lr_step_fraction * config.iterations))
         self.optimizer = Adan(self.params.leaves(),
                               {name: config.lr * getattr(config, attr) for name, attr in LR_MULTIPLIERS.items()},
                               AdanConfig(gamma=config.lr_gamma, step_size=step_size))
 
-    def _set_params(self, params: StrokeParams) -> None:
+    def _set_params(self, params: StrokeParams, prior_weight: np.ndarray | None = None) -> None:
+        """Take ``params``; ``prior_weight`` (N,) is the broad-stroke prior's weight per stroke
+        (None: the smoothness of the target under each background stroke's points now)."""
         self.params = params
-        self.background_mask = torch.as_tensor(params.background, dtype=torch.float32, device=self.device)
+        if prior_weight is None:
+            prior_weight = self._prior_weight(params)
+        self.prior_weight = torch.as_tensor(prior_weight, dtype=torch.float32, device=self.device)
         self.capacity.check_now()
         self._graph = None  # shapes changed: capture again
+
+    def _prior_weight(self, params: StrokeParams) -> np.ndarray:
+        """(N,) float32: mean target smoothness under each background stroke, 0 for the others."""
+        h = params.host()
+        return stroke_smoothness(self.smoothness, h["means"], h["offsets"]) * params.background
 
     # -- rendering and loss -------------------------------------------------------------------
     def render(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -100,7 +120,7 @@ class Fitter:
         if self.config.curve_guidance:
             total = total + geometry_loss(self.params, self.config)
         if self.params.background.any():
-            total = total + background_loss(self.params, self.background_mask,
+            total = total + background_loss(self.params, self.prior_weight,
                                             self.config.background_radius_px * self.px_scale, self.config)
         return total, rec
 
@@ -115,6 +135,7 @@ class Fitter:
         self.optimizer.step(leaves)
         with torch.no_grad():  # keep angles in (−π, π] so float32 keeps its precision
             self.params.angles.copy_(torch.remainder(self.params.angles + math.pi, 2 * math.pi) - math.pi)
+            self.params.bounds.clamp_(self.params.log_scales)
         return rec.detach()
 
     def step(self) -> torch.Tensor:
@@ -164,17 +185,23 @@ class Fitter:
                            self.params.background.copy(), self.params.region.copy(), self.params.curve.copy())
 
     def apply_topology(self) -> TopologyReport:
-        """One topology pass; optimiser moments follow their points and strokes."""
+        """One topology pass (prune, merge, split, then reseed up to the kernel budget);
+        optimiser moments follow their points and strokes, reseeded ones start at zero."""
         t0 = time.perf_counter()
         cfg = self.config.topology
         phase_end = self.config.iterations - cfg.freeze_last
         late = self.iteration > phase_end * 2 / 3
+        need = self.density_need() if cfg.reseed else None  # of the rendering now: pruned strokes are faint
         s, point_src, stroke_src, report = apply_topology(self.host_strokes(), scaled_topology(cfg, self.px_scale), late)
+        if need is not None:
+            s, new_points, new_strokes = self._reseed(s, need)
+            point_src, stroke_src = _follow(point_src, new_points), _follow(stroke_src, new_strokes)
+            report.reseeded = int(np.count_nonzero(new_strokes < 0))
         if s.n_strokes == 0:  # a pass that would remove every stroke is skipped
             return report
         old = self.params.leaves()
         new = StrokeParams.create(s.means, s.angles, s.scales, s.opacity, s.offsets, s.background,
-                                  s.region, s.curve, self.params.unit_px, str(self.device))
+                                  s.region, s.curve, self.params.unit_px, self.scale_bounds, str(self.device))
         for name in old:
             self.optimizer.remap(name, point_src if name in ("means", "angles") else stroke_src)
         self._set_params(new)
@@ -183,14 +210,55 @@ class Fitter:
         self.stats.seconds_topology += time.perf_counter() - t0
         return report
 
+    def density_need(self) -> np.ndarray:
+        """(H, W) float32 ≥ 0: how much more sand would lower the reconstruction error at each
+        pixel now (−∂L_rec/∂S where negative, else 0), smoothed at the initial kernels' σ."""
+        density, image = self.render()
+        (grad,) = torch.autograd.grad(reconstruction_loss(image, self.target), density)
+        return gaussian_filter(torch.relu(-grad).detach().cpu().numpy(), self.sigma0)
+
+    def _reseed(self, s: HostStrokes, need: np.ndarray) -> tuple[HostStrokes, np.ndarray, np.ndarray]:
+        """``s`` plus short curves seeded ∝ ``need`` ((H, W), ``density_need``), as many as the
+        kernels below the budget ``strokes × points`` make; (strokes, point_src, stroke_src) of the
+        append (−1 = new)."""
+        cfg = self.config
+        k = max(2, round(cfg.topology.reseed_fraction * cfg.points)) if cfg.points > 1 else 1
+        rng = np.random.default_rng([cfg.seed, self.iteration])  # the same pass of a resumed fit seeds the same
+        seeds = sample_seeds(need, max(0, self.kernel_budget - len(s.means)) // k, rng)
+        return append_strokes(s, self._detail_strokes(seeds, k, int(s.curve.max(initial=-1)) + 1))
+
+    def _detail_strokes(self, seeds: np.ndarray, k: int, first_curve: int) -> HostStrokes:
+        """New strokes: a straight curve of ``k`` points through each seed (n, 2) px along the
+        local edge, kernels σ0 along it and σ0/2 across, region and background flag of the seed's
+        pixel, curve ids from ``first_curve`` (one-point strokes without curve guidance)."""
+        n = len(seeds)
+        col = np.clip(seeds[:, 0].astype(np.int64), 0, self.width - 1)
+        row = np.clip(seeds[:, 1].astype(np.int64), 0, self.height - 1)
+        phi = self.tangents[row, col].astype(np.float64)
+        means = straight_curves(seeds, phi, np.full(n, self.config.init_spacing * self.sigma0 * (k - 1)), k)
+        means = np.clip(means.reshape(-1, 2), [0.0, 0.0], [self.width, self.height])
+        per_curve = {"scales": np.tile([self.sigma0, 0.5 * self.sigma0], (n, 1)),
+                     "opacity": np.full(n, RESEED_OPACITY), "background": self.background_map[row, col],
+                     "region": self.region_map[row, col], "curve": first_curve + np.arange(n, dtype=np.int32)}
+        per_stroke = k if not self.config.curve_guidance else 1  # CG: every kernel its own stroke
+        per_curve = {key: np.repeat(v, per_stroke, axis=0) for key, v in per_curve.items()}
+        lengths = np.full(n * per_stroke, k // per_stroke)
+        return HostStrokes(means.astype(np.float32), np.repeat(phi, k).astype(np.float32),
+                           per_curve["scales"].astype(np.float32), per_curve["opacity"].astype(np.float32),
+                           np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32),
+                           per_curve["background"].astype(bool), per_curve["region"].astype(np.int32),
+                           per_curve["curve"].astype(np.int32))
+
     # -- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict:
+        """Everything to continue this fit exactly, as tensors, numbers, strings, lists and dicts
+        only (so that it loads with ``torch.load(weights_only=True)``)."""
         p = self.params
         return {"iteration": self.iteration, "config": self.config.to_dict(),
                 "leaves": {k: v.detach().cpu() for k, v in p.leaves().items()},
-                "offsets": p.offsets.cpu(), "background": p.background, "region": p.region,
-                "curve": p.curve,
-                "unit_px": p.unit_px,
+                "offsets": p.offsets.cpu(), "background": torch.as_tensor(p.background),
+                "region": torch.as_tensor(p.region), "curve": torch.as_tensor(p.curve),
+                "prior_weight": self.prior_weight.cpu(), "unit_px": p.unit_px,
                 "optimizer": self.optimizer.state_dict(), "capacity": self.capacity.capacity}
 
     def load_state_dict(self, state: dict) -> None:
@@ -198,13 +266,31 @@ class Fitter:
         offsets = state["offsets"].to(self.device)
         params = StrokeParams(**{k: v.to(self.device).requires_grad_() for k, v in leaves.items()},
                               offsets=offsets, point_stroke=point_strokes(offsets, leaves["means"].shape[0]),
-                              background=np.asarray(state["background"]), region=np.asarray(state["region"]),
-                              curve=np.asarray(state["curve"]),
-                              unit_px=float(state["unit_px"]))
+                              background=state["background"].numpy().astype(bool),
+                              region=state["region"].numpy().astype(np.int32),
+                              curve=state["curve"].numpy().astype(np.int32),
+                              unit_px=float(state["unit_px"]), bounds=self.scale_bounds)
         self.optimizer.load_state_dict(state["optimizer"])
         self.capacity.capacity = int(state["capacity"])
         self.iteration = int(state["iteration"])
-        self._set_params(params)
+        self._set_params(params, state["prior_weight"].numpy())
+
+
+def _follow(src: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Source rows after a further remap: ``src[rows]``, with −1 (a new row) kept."""
+    out = np.full(len(rows), -1, dtype=np.int64)
+    out[rows >= 0] = src[rows[rows >= 0]]
+    return out
+
+
+def region_maps(regions: list[SeedRegion] | None, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """((H, W) int32 region id, −1 outside every region; (H, W) bool background flag) of the seed regions."""
+    region = np.full((height, width), -1, dtype=np.int32)
+    background = np.zeros((height, width), dtype=bool)
+    for reg in regions or []:
+        region[reg.mask] = reg.region
+        background[reg.mask] = reg.background
+    return region, background
 
 
 def scaled_topology(cfg: TopologyConfig, px_scale: float) -> TopologyConfig:

@@ -1,8 +1,8 @@
-"""Dynamic stroke topology (METHOD §5): prune, point merge, split, stroke merge.
+"""Dynamic stroke topology (METHOD §5): prune, point merge, split, stroke merge, reseed.
 
 Each operation works on host arrays and also returns, for every new point and stroke, the
-row it came from (``point_src``, ``stroke_src``), so the optimiser's moments follow the
-parameters they belong to (``Adan.remap``).
+row it came from (``point_src``, ``stroke_src``; −1 for a stroke seeded anew), so the
+optimiser's moments follow the parameters they belong to (``Adan.remap``).
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ class TopologyReport:
     points_merged: int = 0
     splits: int = 0
     strokes_merged: int = 0
+    reseeded: int = 0  # strokes seeded where the error is, from the kernels pruning freed
 
     def add(self, other: "TopologyReport") -> None:
         for k in vars(self):
@@ -183,6 +184,19 @@ def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
     point_src = np.concatenate(chunks)
     offsets = np.concatenate([[0], np.cumsum([len(c) for c in chunks])])
     return s.select(point_src, offsets, stroke_src), point_src, stroke_src, len(joins)
+
+
+def append_strokes(s: HostStrokes, new: HostStrokes):
+    """``s`` followed by the strokes ``new``; returns (strokes, point_src, stroke_src) with −1 for
+    the rows of ``new`` (no optimiser state to carry)."""
+    joined = HostStrokes(np.concatenate([s.means, new.means]), np.concatenate([s.angles, new.angles]),
+                         np.concatenate([s.scales, new.scales]), np.concatenate([s.opacity, new.opacity]),
+                         np.concatenate([s.offsets[:-1], s.offsets[-1] + new.offsets]).astype(np.int32),
+                         np.concatenate([s.background, new.background]), np.concatenate([s.region, new.region]),
+                         np.concatenate([s.curve, new.curve]))
+    point_src = np.concatenate([np.arange(len(s.means)), np.full(len(new.means), -1)])
+    stroke_src = np.concatenate([np.arange(s.n_strokes), np.full(new.n_strokes, -1)])
+    return joined, point_src, stroke_src
 
 
 def apply_topology(s: HostStrokes, cfg: TopologyConfig, late: bool):
