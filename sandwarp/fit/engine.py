@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter
 
+from sandwarp.composite_loss import composite_mse
 from sandwarp.fit.adan import Adan, AdanConfig
 from sandwarp.fit.config import FitConfig, TopologyConfig
 from sandwarp.fit.graph import StepGraph
@@ -61,6 +62,7 @@ class Fitter:
         self.target = torch.as_tensor(target, dtype=torch.float32, device=self.device)
         self.background_colour = torch.as_tensor(background, dtype=torch.float32, device=self.device)
         self.absorption = torch.as_tensor(absorption, dtype=torch.float32, device=self.device)
+        self.colours = (tuple(float(x) for x in background), tuple(float(x) for x in absorption))  # launch constants
         self.capacity = PairCapacity()
         self.px_scale = max(self.height, self.width) / REFERENCE_SIZE
         self.iteration = 0
@@ -103,19 +105,26 @@ class Fitter:
         return stroke_smoothness(self.smoothness, h["means"], h["offsets"]) * params.background
 
     # -- rendering and loss -------------------------------------------------------------------
+    def density(self) -> torch.Tensor:
+        """(H, W) sand density of the current strokes, differentiable."""
+        p = self.params
+        return splat_density(p.means_px(), p.angles, p.scales_px(), p.opacity(), p.offsets,
+                             self.height, self.width, point_stroke=p.point_stroke, capacity=self.capacity)
+
     def render(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(density (H, W), colour (H, W, 3)) of the current strokes, differentiable."""
-        p = self.params
-        density = splat_density(p.means_px(), p.angles, p.scales_px(), p.opacity(), p.offsets,
-                                self.height, self.width, point_stroke=p.point_stroke, capacity=self.capacity)
+        density = self.density()
         if self.config.additive:
             return density, composite_additive(density, self.background_colour)
         return density, composite(density, self.background_colour, self.absorption)
 
     def loss(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(total loss, reconstruction loss)."""
-        _, image = self.render()
-        rec = reconstruction_loss(image, self.target)
+        """(total loss, reconstruction loss). The subtractive composite and its squared error are
+        one Warp launch (``composite_mse``); the additive ablation composites in torch."""
+        if self.config.additive:
+            rec = reconstruction_loss(self.render()[1], self.target)
+        else:
+            rec = composite_mse(self.density(), self.target, *self.colours)
         total = rec
         if self.config.curve_guidance:
             total = total + geometry_loss(self.params, self.config)
