@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sandwarp import safe_json
 from sandwarp.errors import SandwarpError
 
 MAX_MEMBERS = 64  # members of a sandwarp .npz (each format has about a dozen)
@@ -114,6 +115,15 @@ class NpzArrays:
             shown = tuple("n" if s is None else s for s in shape)
             raise self.error(f"{key} has shape {h.shape}, expected {shown}".replace("'", ""))
         return h
+
+    def json_meta(self, key: str, max_chars: int) -> dict:
+        """The JSON string member ``key`` parsed with limits ({} when the file has none)."""
+        if key not in self:
+            return {}
+        try:
+            return safe_json.loads(self.string(key, max_chars), allow_constants=True)
+        except safe_json.JSONLimitError as exc:
+            raise self.error(f"{key} is not valid JSON ({exc})") from None
 
     def string(self, key: str, max_chars: int = MAX_STRING_CHARS) -> str:
         """The 0-d string member ``key`` (its length checked before it is read)."""

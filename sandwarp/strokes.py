@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sandwarp import safe_json
 from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
 from sandwarp.safe_npz import NpzArrays, int32_range
@@ -175,12 +174,7 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
                 z.numeric(key, shape, integer=integer)
         height = z.scalar_int("height", 1, MAX_SIDE)
         width = z.scalar_int("width", 1, MAX_SIDE)
-        meta = {}
-        if "meta" in z:
-            try:
-                meta = safe_json.loads(z.string("meta", MAX_META_CHARS), allow_constants=True)
-            except safe_json.JSONLimitError as exc:
-                raise SandwarpError(f"{path}: meta is not valid JSON ({exc})") from None
+        meta = z.json_meta("meta", MAX_META_CHARS)
         arrays = {}
         for key in ("offsets", "region", "layer", "order"):
             if key in z:

@@ -259,12 +259,7 @@ def load_particles(path: str | os.PathLike) -> Particles:
             material = SandMaterial.from_json(text)
         except SandwarpError as exc:
             raise SandwarpError(f"{path}: {exc}") from None
-        meta = {}
-        if "meta" in z:
-            try:
-                meta = safe_json.loads(z.string("meta", MAX_META_CHARS), allow_constants=True)
-            except safe_json.JSONLimitError as exc:
-                raise SandwarpError(f"{path}: meta is not valid JSON ({exc})") from None
+        meta = z.json_meta("meta", MAX_META_CHARS)
         ints = {}
         for key in ("stroke", "gaussian"):
             ints[key] = z.read(key)
