@@ -42,11 +42,19 @@ class Bands:
         features: (H, W, F) float32 local statistics (smoothed Lab, log local contrast).
         deviation: (H, W) float32, how far each pixel's statistics stand out of its band's
             model, in robust (MAD) units.
+        figures: (H, W) bool, the components standing out of the bands (``_figures``).
     """
 
     horizon: int | None
     features: np.ndarray
     deviation: np.ndarray
+    figures: np.ndarray
+
+    @property
+    def explained(self) -> float:
+        """Share of the pixels outside the figures that the bands explain (deviation < 1.5)."""
+        rest = ~self.figures
+        return float(np.mean(self.deviation[rest] < 1.5)) if rest.any() else 0.0
 
     def ground(self, shape: tuple[int, int]) -> np.ndarray:
         """(H, W) bool rows at or below the horizon (all False without one)."""
@@ -172,17 +180,16 @@ def band_deviation(features: np.ndarray, horizon: int | None, keep: np.ndarray |
 
 
 def _bands_from(features_of, start: np.ndarray | None) -> Bands:
-    """Bands whose model excludes ``start`` (a first guess of the figures, dilated), re-estimated once
-    more from the figures that model finds."""
-    keep = None
-    for _ in range(2):
-        horizon = find_horizon(features_of(None), keep)
-        features = features_of(horizon)
-        deviation = band_deviation(features, horizon, keep)
-        guess = _figures(deviation, FIGURE_THRESHOLD, MIN_FIGURE_FRACTION) if keep is not None or start is None \
-            else start
-        keep = ~cv2.dilate(guess.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
-    return Bands(horizon, features, deviation)
+    """Bands whose model leaves out ``start`` (a first guess of the figures, dilated); without one,
+    the guess is the figures of a first model from whole rows."""
+    if start is None:
+        horizon = find_horizon(features_of(None))
+        start = _figures(band_deviation(features_of(horizon), horizon))
+    keep = ~cv2.dilate(start.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    horizon = find_horizon(features_of(None), keep)
+    features = features_of(horizon)
+    deviation = band_deviation(features, horizon, keep)
+    return Bands(horizon, features, deviation, _figures(deviation))
 
 
 def analyse_bands(rgb: np.ndarray) -> Bands:
@@ -203,13 +210,11 @@ def analyse_bands(rgb: np.ndarray) -> Bands:
     h, w = rgb.shape[:2]
     centre = np.zeros((h, w), bool)
     centre[:, w // 5: w - w // 5] = True
-    best, best_score = None, -1.0
+    best = None
     for start in (None, centre):
         bands = _bands_from(features_of, start)
-        figures = _figures(bands.deviation, FIGURE_THRESHOLD, MIN_FIGURE_FRACTION)
-        score = float(np.mean(bands.deviation[~figures] < 1.5)) if (~figures).any() else 0.0
-        if score > best_score + 0.02:
-            best, best_score = bands, score
+        if best is None or bands.explained > best.explained + 0.02:
+            best = bands
     return best
 
 
@@ -233,40 +238,29 @@ def is_ground_band(mask: np.ndarray) -> bool:
     return bool(np.std(top) < 0.15 * h)
 
 
-def compactness(mask: np.ndarray) -> float:
-    """4π·area / perimeter² of ``mask`` (1 for a disc, small for bands and ragged shapes)."""
-    area = float(mask.sum())
-    if area == 0:
-        return 0.0
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    perimeter = sum(cv2.arcLength(c, True) for c in contours)
-    return float(4 * np.pi * area / max(perimeter, 1.0) ** 2)
-
-
-def _figures(deviation: np.ndarray, threshold: float, min_fraction: float) -> np.ndarray:
-    """Components of ``deviation > threshold`` of at least ``min_fraction`` of the image that do
-    not span the width, holes filled."""
-    stand_out = cv2.morphologyEx((deviation > threshold).astype(np.uint8), cv2.MORPH_CLOSE,
+def _figures(deviation: np.ndarray) -> np.ndarray:
+    """Components of ``deviation > FIGURE_THRESHOLD`` of at least MIN_FIGURE_FRACTION of the image
+    that do not span the width, holes filled."""
+    stand_out = cv2.morphologyEx((deviation > FIGURE_THRESHOLD).astype(np.uint8), cv2.MORPH_CLOSE,
                                  np.ones((3, 3), np.uint8)).astype(bool)
     lab, n = ndimage.label(stand_out)
     out = np.zeros_like(stand_out)
     for c in range(1, n + 1):
         comp = lab == c
-        if comp.sum() >= min_fraction * comp.size and not spans_width(comp):
+        if comp.sum() >= MIN_FIGURE_FRACTION * comp.size and not spans_width(comp):
             out |= comp
     return ndimage.binary_fill_holes(out)
 
 
-def figure_mask(bands: Bands, threshold: float = FIGURE_THRESHOLD, min_fraction: float = MIN_FIGURE_FRACTION) -> np.ndarray:
-    """(H, W) bool: pixels standing out of their band by more than ``threshold`` robust units,
-    kept where they form figures (components of at least ``min_fraction`` of the image that do
-    not span the width as bands do), with their holes filled.
+def figure_mask(bands: Bands) -> np.ndarray:
+    """(H, W) bool: the figures of ``bands``: pixels standing out of their band by more than
+    FIGURE_THRESHOLD robust units, in components of at least MIN_FIGURE_FRACTION of the image
+    that do not span the width as bands do, with their holes filled.
 
     Empty unless the band model explains (deviation < 1.5) at least MIN_EXPLAINED of the
     pixels outside the figures: in a busy photograph the bands are no model of the background
     and standing out of them means nothing.
     """
-    out = _figures(bands.deviation, threshold, min_fraction)
-    if out.any() and np.mean(bands.deviation[~out] < 1.5) < MIN_EXPLAINED:
-        out[:] = False
-    return out
+    if bands.figures.any() and bands.explained < MIN_EXPLAINED:
+        return np.zeros_like(bands.figures)
+    return bands.figures.copy()
