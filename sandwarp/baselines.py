@@ -27,14 +27,6 @@ PT_STROKES_PER_CELL = 8   # Paint Transformer predicts 8 strokes per patch and l
 MAX_LEVELS = 6
 
 
-def stroke_centres(strokes: Strokes) -> np.ndarray:
-    """(N, 2) mean kernel centre (x, y) of every stroke, px."""
-    if strokes.n_strokes == 0:
-        return np.zeros((0, 2))
-    sums = np.add.reduceat(strokes.means.astype(np.float64), strokes.offsets[:-1], axis=0)
-    return sums / strokes.lengths[:, None]
-
-
 def stroke_extent(strokes: Strokes) -> np.ndarray:
     """(N,) footprint size of every stroke, px: the longer side of its kernel centres' bounding
     box plus 6 σ (the 3σ visible reach on both sides) of its larger scale."""
@@ -80,7 +72,7 @@ def grid_parallel_schedule(strokes: Strokes, levels: int | None = None, hold: fl
     bounds = np.round(n * share / share[-1]).astype(np.int64)  # sorted position < bounds[k] → level ≤ k
     level = np.empty(n, np.int64)
     level[by_size] = np.searchsorted(bounds, np.arange(n), side="right")
-    centres = stroke_centres(strokes)
+    centres = strokes.centres
     schedule = np.zeros((n, 2))
     for k in range(k_levels):
         grid = 2 ** k
@@ -107,7 +99,7 @@ def raster_ranks(strokes: Strokes, rows: int | None = None) -> np.ndarray:
     rows = max(1, int(round(np.sqrt(n * strokes.height / strokes.width)))) if rows is None else int(rows)
     if rows < 1:
         raise SandwarpError(f"rows must be at least 1, got {rows}")
-    centres = stroke_centres(strokes)
+    centres = strokes.centres
     row = np.clip((centres[:, 1] * rows / strokes.height).astype(np.int64), 0, rows - 1)
     sequence = np.lexsort((np.arange(n), centres[:, 0], row))
     ranks = np.empty(n, np.int64)

@@ -82,13 +82,6 @@ def size_bands(size: np.ndarray) -> np.ndarray:
     return dense.reshape(-1)
 
 
-def stroke_centres(strokes: Strokes) -> np.ndarray:
-    """(N, 2) mean kernel centre of every stroke, px."""
-    counts = np.maximum(np.diff(strokes.offsets), 1).astype(np.float64)
-    return np.add.reduceat(strokes.means.astype(np.float64), strokes.offsets[:-1].astype(np.int64), axis=0) \
-        / counts[:, None]
-
-
 def silhouette(centres: np.ndarray, size: np.ndarray, mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Split strokes of a contour region into (silhouette, mass) index arrays.
 
@@ -161,7 +154,7 @@ def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:
     size = stroke_size(strokes)
     starts, ends = stroke_ends(strokes)
     contours = {} if plan is None else {r.order: r for r in plan.regions if r.method == "contour"}
-    centres = stroke_centres(strokes) if contours else None
+    centres = strokes.centres if contours else None
     pen = np.zeros(2)
     sequence = []
     for key in np.unique(keys):

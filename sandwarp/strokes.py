@@ -76,6 +76,14 @@ class Strokes:
         """(N,) number of kernels of each stroke."""
         return np.diff(self.offsets)
 
+    @property
+    def centres(self) -> np.ndarray:
+        """(N, 2) float64 mean kernel centre (x, y) of every stroke, px."""
+        if self.n_strokes == 0:
+            return np.zeros((0, 2))
+        sums = np.add.reduceat(self.means.astype(np.float64), self.offsets[:-1].astype(np.int64), axis=0)
+        return sums / self.lengths[:, None]
+
     def stroke_points(self, i: int) -> slice:
         return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sandwarp.baselines import (grid_parallel_schedule, pt_levels, random_ranks, random_schedule,
-                                raster_ranks, raster_schedule, stroke_centres, stroke_extent)
+                                raster_ranks, raster_schedule, stroke_extent)
 from sandwarp.errors import SandwarpError
 from sandwarp.strokes import Strokes
 from sandwarp.video import check_schedule, stroke_lengths
@@ -41,7 +41,7 @@ def test_schedules_are_valid(make):
 
 def test_stroke_geometry():
     strokes = make_strokes(n=3, k=2)
-    np.testing.assert_allclose(stroke_centres(strokes)[1], strokes.means[2:4].mean(0), rtol=1e-6)
+    np.testing.assert_allclose(strokes.centres[1], strokes.means[2:4].mean(0), rtol=1e-6)
     m = strokes.means[0:2]
     expected = np.ptp(m, axis=0).max() + 6 * strokes.scales[0].max()
     assert stroke_extent(strokes)[0] == pytest.approx(expected, rel=1e-6)
@@ -58,7 +58,7 @@ def test_grid_parallel_is_concurrent_and_coarse_to_fine():
     extent = stroke_extent(strokes)
     for k in range(levels - 1):
         assert extent[level == k].min() >= extent[level == k + 1].max()
-    centres = stroke_centres(strokes)
+    centres = strokes.centres
     concurrent_pairs = 0
     for k in range(1, levels):
         g = 2 ** k
@@ -89,7 +89,7 @@ def test_raster_is_monotone_in_position():
     s = raster_schedule(strokes, rows=rows)
     seq = np.argsort(s[:, 0])
     assert np.all(np.diff(s[seq, 0]) > 0) and np.allclose(s[seq[1:], 0], s[seq[:-1], 1])  # sequential
-    c = stroke_centres(strokes)[seq]
+    c = strokes.centres[seq]
     row = np.clip(np.floor(c[:, 1] * rows / H).astype(int), 0, rows - 1)  # off-canvas centres: edge rows
     assert np.all(np.diff(row) >= 0)
     same_row = np.diff(row) == 0

@@ -7,7 +7,7 @@ from scipy.stats import spearmanr
 
 from sandwarp.errors import SandwarpError
 from sandwarp.images import resize_long_side
-from sandwarp.order import drawing_order, order_strokes, silhouette, stroke_centres, stroke_ends, stroke_size, travel
+from sandwarp.order import drawing_order, order_strokes, silhouette, stroke_ends, stroke_size, travel
 from sandwarp.plan import Plan, Region, classify_strokes, make_plan
 from sandwarp.strokes import Strokes
 
@@ -85,7 +85,7 @@ def test_coarse_before_fine_within_a_region():
     s = classified(random_strokes(n=400, seed=5), plan)
     order = drawing_order(s, plan)
     size = stroke_size(s)
-    outline, mass = silhouette(stroke_centres(s)[s.region == 1], size[s.region == 1], plan.region(1).mask, 1.0)
+    outline, mass = silhouette(s.centres[s.region == 1], size[s.region == 1], plan.region(1).mask, 1.0)
     for rid, members in ((0, np.flatnonzero(s.region == 0)), (1, np.flatnonzero(s.region == 1)[mass])):
         rho, _ = spearmanr(order[members], 1.0 / size[members])
         assert rho > 0.5, f"region {rid}: rank correlation {rho:.2f}"
@@ -96,7 +96,7 @@ def test_a_contour_region_starts_with_its_silhouette_traced_around():
     s = classified(random_strokes(n=400, seed=5), plan)
     order = drawing_order(s, plan)
     members = np.flatnonzero(s.region == 1)
-    centres = stroke_centres(s)[members]
+    centres = s.centres[members]
     outline, mass = silhouette(centres, stroke_size(s)[members], plan.region(1).mask, 1.0)
     assert len(outline) >= 10 and len(mass) >= 10
     assert order[members[outline]].max() < order[members[mass]].min()

@@ -52,8 +52,7 @@ def classify_strokes(strokes: Strokes, plan: Plan) -> tuple[np.ndarray, np.ndarr
 
     if not placed.all():
         log_size, elong = _shape(strokes, scale)
-        counts = np.diff(strokes.offsets).astype(np.float64)
-        centroid = np.add.reduceat(pts, strokes.offsets[:-1].astype(np.int64), axis=0) / counts[:, None]
+        centroid = strokes.centres * scale
         cx = np.clip(np.floor(centroid[:, 0]).astype(np.int64), 0, plan.width - 1)
         cy = np.clip(np.floor(centroid[:, 1]).astype(np.int64), 0, plan.height - 1)
         unit = 0.05 * np.hypot(plan.height, plan.width)
