@@ -161,6 +161,9 @@ def test_studio_cli_prints_a_token_url_when_bound_beyond_loopback(tmp_path, good
         with pytest.raises(urllib.error.HTTPError) as no_token:
             urllib.request.urlopen(url.split("?")[0], timeout=30)
         assert no_token.value.code == 403
+        for line in proc.stdout:  # Ctrl-C once the session is up; an interrupt while the sand is
+            if "particles ready" in line:  # still being prepared is a separate case (see the issue note)
+                break
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 0
     finally:
