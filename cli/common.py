@@ -6,6 +6,8 @@ import click
 
 from sandwarp.warp_bridge import resolve_device
 
+device_option = click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
+
 
 def announced_device(name: str) -> str:
     """``--device`` resolved (``auto`` → ``cuda:0`` or ``cpu``) and said on stderr as ``device: …``.

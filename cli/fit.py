@@ -5,13 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from sandwarp.cli.options import (
-    check_fit_image,
-    device_and_preset,
-    echo_outputs,
-    fit_config_from_options,
-    fit_options,
-)
+from sandwarp.cli.options import configure_fit, echo_outputs, fit_options, image_and_out_dir
 
 from sandwarp.fit.api import fit_image
 from sandwarp.plan import load_plan
@@ -19,23 +13,17 @@ from sandwarp.resources import check_output_dir
 
 
 @click.command()
-@click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
-              help="Output folder: strokes.npz, target.png, reconstruction.png, fit.json (and checkpoint.pt).")
+@image_and_out_dir("Output folder: strokes.npz, target.png, reconstruction.png, fit.json (and checkpoint.pt).")
 @click.option("--plan", "plan_path", type=click.Path(path_type=Path), default=None,
               help="plan.json (or its folder) to fit by; default: plan the image here (written to OUT_DIR/plan).")
 @fit_options
 @click.option("--resume", is_flag=True, help="Continue from OUT_DIR/checkpoint.pt (left by Ctrl-C, a crash or a finished fit).")
-def fit(image, out_dir, plan_path, preset, iterations, strokes, points, size, device, seed, no_curve_guidance,
-        additive, no_stroke_merge, no_stroke_split, no_plan, wipes, no_wipe, cuda_graph, resume):
+def fit(image, out_dir, plan_path, no_plan, resume, **fit_flags):
     """Fit curve-guided Gaussian sand strokes to IMAGE."""
     check_output_dir(out_dir)
     if plan_path is not None and no_plan:
         raise click.UsageError("--plan and --no-plan exclude each other")
-    device, preset = device_and_preset(device, preset)
-    config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
-                                     additive, no_stroke_merge, no_stroke_split, cuda_graph, wipes, no_wipe)
-    check_fit_image(image, config, device)  # the image's size at the fit size first, and a slow fit said
+    device, config = configure_fit(image, **fit_flags)  # the image's size at the fit size first, and a slow fit said
     plan = load_plan(plan_path) if plan_path is not None else (None if no_plan else "auto")
     try:
         result = fit_image(image, out_dir, config, device, plan=plan, resume=resume)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import click
 
+from sandwarp.cli.common import device_option
 from sandwarp.errors import SandwarpError
 from sandwarp.fit.config import PRESETS, FitConfig, preset_config
 from sandwarp.warp_bridge import resolve_device
@@ -18,7 +20,7 @@ FIT_OPTIONS = [
     click.option("--strokes", type=click.IntRange(1, 200_000), default=None, help="Initial number of curves."),
     click.option("--points", type=click.IntRange(1, 500), default=None, help="Gaussian points per curve."),
     click.option("--size", type=click.IntRange(16, 8192), default=None, help="Long side of the fit, px."),
-    click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N]."),
+    device_option,
     click.option("--seed", type=int, default=None, help="Random seed of the initialisation."),
     click.option("--no-curve-guidance", is_flag=True,
                  help="Ablation CG: every kernel its own stroke; no shared scale/opacity, spring or smoothness."),
@@ -43,6 +45,16 @@ def fit_options(command):
     for option in reversed(FIT_OPTIONS):
         command = option(command)
     return command
+
+
+def image_and_out_dir(out_help: str):
+    """Decorate a command with the IMAGE argument (a file) and the required ``-o/--out`` folder,
+    passed as ``image`` and ``out_dir`` (``Path``s); ``out_help`` says what the folder receives."""
+    def decorate(command):
+        command = click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
+                               help=out_help)(command)
+        return click.argument("image", type=click.Path(dir_okay=False, path_type=Path))(command)
+    return decorate
 
 
 def device_and_preset(device: str, preset: str | None) -> tuple[str, str]:
@@ -91,6 +103,16 @@ def _duration(seconds: float) -> str:
     if seconds >= 3600:
         return f"{seconds / 3600:.1f} h"
     return f"{seconds / 60:.0f} min" if seconds >= 60 else f"{seconds:.0f} s"
+
+
+def configure_fit(image, preset: str | None, device: str, **flags) -> tuple[str, FitConfig]:
+    """(device, FitConfig) of the fit options: the device and preset resolved and said on stderr,
+    the preset with ``flags`` (``fit_config_from_options``'s overrides) applied, and IMAGE checked
+    against it (``check_fit_image``)."""
+    device, preset = device_and_preset(device, preset)
+    config = fit_config_from_options(preset, **flags)
+    check_fit_image(image, config, device)
+    return device, config
 
 
 def check_fit_image(image, config, device: str) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from sandwarp.cli.common import announced_device
+from sandwarp.cli.common import announced_device, device_option
 from sandwarp.cli.options import echo_outputs
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.edits import MAX_TIME, load_edits
@@ -17,7 +17,7 @@ from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import load_particles, particles_header, save_particles
 from sandwarp.physics.simulate import MAX_FPS, MAX_FRAMES, pour_particle_count
 from sandwarp.physics.simulate import simulate as run_simulation
-from sandwarp.physics.solver import check_solver_memory
+from sandwarp.physics.memory import check_solver_memory
 from sandwarp.resources import check_output_dir, check_output_file
 from sandwarp.strokes import load_strokes
 
@@ -75,7 +75,7 @@ def lift(strokes_path, out_path, budget, seed, canvas_width, thickness, **materi
               help="edits.json (sandwarp.edits/1): timed smears, pours and freezes.")
 @click.option("--seconds", type=click.FloatRange(0, MAX_TIME, min_open=True), default=1.0, show_default=True,
               help="Simulated time, s.")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
+@device_option
 @click.option("--fps", type=click.FloatRange(0, MAX_FPS, min_open=True), default=30.0, show_default=True,
               help=f"Frames per simulated second (at most {MAX_FRAMES:,} frames a run).")
 @click.option("--cfl", type=click.FloatRange(0, 1, min_open=True), default=None,

@@ -2,16 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
-from sandwarp.cli.options import (
-    check_fit_image,
-    device_and_preset,
-    echo_outputs,
-    fit_config_from_options,
-    fit_options,
-)
+from sandwarp.cli.options import configure_fit, echo_outputs, fit_options, image_and_out_dir
 
 from sandwarp.fit.api import fit_image
 from sandwarp.physics.lift import lift_strokes
@@ -24,9 +16,7 @@ from sandwarp.video import render_process_video, write_video
 
 
 @click.command()
-@click.argument("image", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path),
-              help="Output folder for every stage's files.")
+@image_and_out_dir("Output folder for every stage's files.")
 @fit_options
 @click.option("--fps", type=click.FloatRange(1, 240), default=30.0, show_default=True, help="Video frame rate.")
 @click.option("--seconds", type=click.FloatRange(0.5, 3600), default=12.0, show_default=True,
@@ -34,14 +24,10 @@ from sandwarp.video import render_process_video, write_video
 @click.option("--physics", is_flag=True,
               help="Also lift the strokes to sand particles, settle them (sim/), and pour them as simulated sand "
                    "(physical.mp4).")
-def run(image, out_dir, preset, iterations, strokes, points, size, device, seed, no_curve_guidance, additive,
-        no_stroke_merge, no_stroke_split, no_plan, wipes, no_wipe, cuda_graph, fps, seconds, physics):
+def run(image, out_dir, no_plan, fps, seconds, physics, **fit_flags):
     """Turn IMAGE into a sand-painting process: every stage, on the preset that suits the device."""
     check_output_dir(out_dir)
-    device, preset = device_and_preset(device, preset)
-    config = fit_config_from_options(preset, iterations, strokes, points, size, seed, no_curve_guidance,
-                                     additive, no_stroke_merge, no_stroke_split, cuda_graph, wipes, no_wipe)
-    check_fit_image(image, config, device)
+    device, config = configure_fit(image, **fit_flags)
     click.echo("[1/2] plan + fit" if not physics else "[1/4] plan + fit", err=True)
     result = fit_image(image, out_dir, config, device, plan=None if no_plan else "auto")
     m = result.summary

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sandwarp.cli.common import announced_device
+from sandwarp.cli.common import announced_device, device_option
 from sandwarp.errors import SandwarpError
 from sandwarp.resources import check_output_dir
 
@@ -70,7 +70,7 @@ def _starting_sand(kind: str, data, out_dir: Path, device: str, budget: int, pre
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="Port (0: any free one).")
 @click.option("--allow-host", "allow_hosts", multiple=True,
               help="Another host name the page may be reached by (with --host other than 127.0.0.1).")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
+@device_option
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("studio"),
               show_default=True, help="Session folder: start.npz, saved states, edits.json, session.mp4 (and fit/ "
                                       "for an IMAGE). A folder holding an earlier session is refused unless "

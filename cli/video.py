@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from sandwarp.cli.common import device_option
 from sandwarp.errors import SandwarpError
 from sandwarp.images import load_image, resize_long_side
 from sandwarp.strokes import load_strokes
@@ -63,7 +64,7 @@ def _sim_dir_frames(sim_dir: Path, size):
 @click.option("--frames", "frames_dir", type=click.Path(path_type=Path), default=None,
               help="Also write every frame as a PNG into this folder.")
 @click.option("--marker/--no-marker", default=False, show_default=True, help="A dot where sand is falling.")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
+@device_option
 @click.option("--physics", is_flag=True, help="Pour the strokes as simulated sand (MPM) instead of the 2D rendering.")
 def render_video(source, out, fps, seconds, hold, size, frames_dir, marker, device, physics):
     """Render the drawing process of SOURCE: a strokes.npz, a fit folder, or a SIM_DIR from `sandwarp simulate`."""

@@ -1,1 +1,1 @@
-"""Warp kernels of sandwarp: no torch, no file I/O (see DESIGN.md, Layers)."""
+"""Warp kernels of sandwarp: no torch, no file I/O (README, Layout)."""

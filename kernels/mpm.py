@@ -27,8 +27,9 @@ for them, so arrays can be allocated once with room for later sand.
 import warp as wp
 
 from sandwarp.kernels.plasticity import return_mapping
-from sandwarp.kernels.sand_tools import MAX_CONTACTS, far_from_contacts, smear_velocity
-from sandwarp.kernels.stencil import affine_momentum, node_offset, node_weight, stencil, stencil_base
+from sandwarp.kernels.sand_tools import MAX_CONTACTS, ContactParams, FreezeParams, is_frozen, smear_velocity
+from sandwarp.kernels.stencil import (affine_momentum, clamp_to_box, node_momentum, node_offset, node_weight,
+                                      scatter_to_node, stencil, stencil_base)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -120,10 +121,8 @@ def p2g(
     for i in range(3):
         for j in range(3):
             for k in range(3):
-                w = node_weight(st, i, j, k)
-                b = st.base
-                wp.atomic_add(grid_mv, b[0] + i, b[1] + j, b[2] + k, w * (mv + a * node_offset(st, i, j, k, dx)))
-                wp.atomic_add(grid_m, b[0] + i, b[1] + j, b[2] + k, w * mass)
+                scatter_to_node(grid_mv, grid_m, st.base, i, j, k, node_momentum(st, i, j, k, dx, mv, a),
+                                node_weight(st, i, j, k) * mass)
 
 
 @wp.kernel
@@ -191,20 +190,17 @@ def p2g_grouped(
         st = stencil(x[p], origin, inv_dx)
         b = st.base
         if holding != 0 and (b[0] != held[0] or b[1] != held[1] or b[2] != held[2]):
-            wp.atomic_add(grid_mv, held[0] + i, held[1] + j, held[2] + k, acc_mv)
-            wp.atomic_add(grid_m, held[0] + i, held[1] + j, held[2] + k, acc_m)
+            scatter_to_node(grid_mv, grid_m, held, i, j, k, acc_mv, acc_m)
             acc_mv = wp.vec3(0.0)
             acc_m = 0.0
         held = b
         holding = 1
         mass = density * volume[p]
         a = affine_momentum(affine[p], stress[p], volume[p], mass, h, inv_dx)
-        w = node_weight(st, i, j, k)
-        acc_mv += w * (mass * v[p] + a * node_offset(st, i, j, k, dx))
-        acc_m += w * mass
+        acc_mv += node_momentum(st, i, j, k, dx, mass * v[p], a)
+        acc_m += node_weight(st, i, j, k) * mass
     if holding != 0:
-        wp.atomic_add(grid_mv, held[0] + i, held[1] + j, held[2] + k, acc_mv)
-        wp.atomic_add(grid_m, held[0] + i, held[1] + j, held[2] + k, acc_m)
+        scatter_to_node(grid_mv, grid_m, held, i, j, k, acc_mv, acc_m)
 
 
 @wp.kernel
@@ -220,7 +216,7 @@ def grid_update(
     walls: int,
     contact_center: wp.array(dtype=wp.vec3),
     contact_velocity: wp.array(dtype=wp.vec3),
-    contact_params: wp.array(dtype=wp.vec4),
+    contact_params: wp.array(dtype=ContactParams),
 ):
     """Per node: momentum → velocity (m/s, written back into ``grid_mv``), gravity, contacts, boundaries.
 
@@ -282,17 +278,17 @@ def g2p(
     lam: float,
     alpha: float,
     tip: float,
-    freeze: wp.array(dtype=wp.vec3),
+    freeze: wp.array(dtype=FreezeParams),
     contact_center: wp.array(dtype=wp.vec3),
-    contact_params: wp.array(dtype=wp.vec4),
+    contact_params: wp.array(dtype=ContactParams),
     max_speed: wp.array(dtype=float),
     bad: wp.array(dtype=wp.int32),
 ):
     """Gather velocity and APIC affine velocity, move, update elastic F with plasticity, new stress.
 
-    Freeze (``freeze[0] = (active, safe_radius m, speed_threshold m/s)``): a particle farther than
-    the safe radius from every active contact and slower than the threshold is held still (v = 0,
-    C = 0, F unchanged) but keeps scattering its mass.  Positions are clamped to stay one cell
+    Freeze (``freeze[0]``, see ``sand_tools.FreezeParams``): a particle farther than the safe
+    radius from every active contact and slower than the threshold is held still (v = 0, C = 0,
+    F unchanged) but keeps scattering its mass.  Positions are clamped to stay one cell
     inside the grid and above the table.  ``bad[0]`` is set when a non-finite value appears.
     """
     p = wp.tid()
@@ -312,20 +308,17 @@ def g2p(
                 gv = grid_v[b[0] + i, b[1] + j, b[2] + k]
                 new_v += w * gv
                 new_c += (4.0 * w * inv_dx * inv_dx) * wp.outer(gv, node_offset(st, i, j, k, dx))
-    fz = freeze[0]
-    if fz[0] > 0.0 and wp.length(new_v) < fz[2]:
-        if far_from_contacts(xp, fz[1], contact_center, contact_params):
-            v[p] = wp.vec3(0.0)
-            affine[p] = wp.mat33(0.0)
-            return
+    if is_frozen(freeze[0], xp, wp.length(new_v), contact_center, contact_params):
+        v[p] = wp.vec3(0.0)
+        affine[p] = wp.mat33(0.0)
+        return
     nx = grid_v.shape[0]
     ny = grid_v.shape[1]
     nz = grid_v.shape[2]
     lo = origin + wp.vec3(dx)
+    lo = wp.vec3(lo[0], lo[1], wp.max(lo[2], 0.0))
     hi = origin + dx * wp.vec3(float(nx - 2), float(ny - 2), float(nz - 2))
-    moved = xp + h * new_v
-    moved = wp.vec3(wp.clamp(moved[0], lo[0], hi[0]), wp.clamp(moved[1], lo[1], hi[1]),
-                    wp.clamp(moved[2], wp.max(lo[2], 0.0), hi[2]))
+    moved = clamp_to_box(xp + h * new_v, lo, hi)
     f_trial = (wp.identity(3, dtype=float) + h * new_c) * deform[p]
     state = return_mapping(f_trial, volume_correction[p], mu, lam, alpha, tip)
     tau = state.stress

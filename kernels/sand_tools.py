@@ -2,16 +2,40 @@
 
 A *contact* is a hand/finger touching the sand.  Up to ``MAX_CONTACTS`` act at once; contact c
 is described by ``contact_center[c]`` (m, its z unused), ``contact_velocity[c]`` (m/s) and
-``contact_params[c] = (radius m, top m, strength, active)``.  The solver moves the centres by
-velocity·dt every step on the device, so a moving contact needs no host work inside a CUDA
-graph.  Pours count as contacts for the freeze test (with strength 0 they push nothing).
+``contact_params[c]`` (a ``ContactParams``: its size, reach and strength).  The solver moves the
+centres by velocity·dt every step on the device, so a moving contact needs no host work inside a
+CUDA graph.  Pours count as contacts for the freeze test (with strength 0 they push nothing).
+The freeze settings are one ``FreezeParams`` in a device array of length 1, so the host can
+change them between launches of a captured graph.
 """
 
 import warp as wp
 
+from sandwarp.kernels.stencil import clamp_to_box
+
 wp.set_module_options({"enable_backward": False})
 
 MAX_CONTACTS = wp.constant(4)
+
+
+@wp.struct
+class ContactParams:
+    """What contact c does to the sand (``contact_params[c]``; all zero: an unused slot)."""
+
+    radius: float  # m: it acts on grid nodes closer than this horizontally
+    top: float  # m: ... and below this height
+    strength: float  # dimensionless: push weight strength·p(r), clamped to [0, 1]; 0 pushes nothing
+    active: wp.int32  # 1: the slot holds a contact (the freeze keeps sand near it free), 0: unused
+
+
+@wp.struct
+class FreezeParams:
+    """Freeze settings (``freeze[0]``): with ``active`` ≠ 0, ``g2p`` holds still every particle slower
+    than ``speed_threshold`` and farther than ``safe_radius`` from every active contact."""
+
+    active: wp.int32  # 1: freeze on, 0: off
+    safe_radius: float  # m, horizontal distance from an active contact's centre
+    speed_threshold: float  # m/s, of the particle's gathered grid velocity
 
 
 @wp.func
@@ -23,7 +47,8 @@ def smear_pressure(r: float, radius: float) -> float:
 
 @wp.func
 def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp.vec3),
-                   contact_velocity: wp.array(dtype=wp.vec3), contact_params: wp.array(dtype=wp.vec4)) -> wp.vec3:
+                   contact_velocity: wp.array(dtype=wp.vec3),
+                   contact_params: wp.array(dtype=ContactParams)) -> wp.vec3:
     """Grid-node velocity (m/s) after the smear contacts act on a node at ``pos`` (m).
 
     A contact acts on nodes closer than its radius horizontally and below its ``top`` height.
@@ -35,11 +60,11 @@ def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp
     out = vel
     for c in range(MAX_CONTACTS):
         prm = contact_params[c]
-        if prm[3] > 0.0 and prm[2] > 0.0 and pos[2] < prm[1]:
+        if prm.active != 0 and prm.strength > 0.0 and pos[2] < prm.top:
             d = pos - contact_center[c]
             r = wp.sqrt(d[0] * d[0] + d[1] * d[1])
-            if r < prm[0]:
-                w = wp.clamp(prm[2] * smear_pressure(r, prm[0]), 0.0, 1.0)
+            if r < prm.radius:
+                w = wp.clamp(prm.strength * smear_pressure(r, prm.radius), 0.0, 1.0)
                 vc = contact_velocity[c]
                 push = vc
                 if r > 0.0:
@@ -50,14 +75,23 @@ def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp
 
 @wp.func
 def far_from_contacts(xp: wp.vec3, safe_radius: float, contact_center: wp.array(dtype=wp.vec3),
-                      contact_params: wp.array(dtype=wp.vec4)) -> bool:
+                      contact_params: wp.array(dtype=ContactParams)) -> bool:
     """Freeze test: True when ``xp`` is farther than ``safe_radius`` (m, horizontally) from every active contact."""
     for c in range(MAX_CONTACTS):
-        if contact_params[c][3] > 0.0:
+        if contact_params[c].active != 0:
             d = xp - contact_center[c]
             if d[0] * d[0] + d[1] * d[1] <= safe_radius * safe_radius:
                 return False
     return True
+
+
+@wp.func
+def is_frozen(freeze: FreezeParams, xp: wp.vec3, speed: float, contact_center: wp.array(dtype=wp.vec3),
+              contact_params: wp.array(dtype=ContactParams)) -> bool:
+    """Does the freeze hold a particle at ``xp`` (m) moving at ``speed`` (m/s) still?"""
+    if freeze.active == 0 or speed >= freeze.speed_threshold:
+        return False
+    return far_from_contacts(xp, freeze.safe_radius, contact_center, contact_params)
 
 
 @wp.kernel
@@ -100,7 +134,7 @@ def emit_pour(
     drop = speed0 * age + 0.5 * gravity * age * age
     head = head0 + s * (head1 - head0)
     pos = wp.vec3(head[0] + rad * wp.cos(ang), head[1] + rad * wp.sin(ang), head[2] - drop)
-    x[p] = wp.vec3(wp.clamp(pos[0], lo[0], hi[0]), wp.clamp(pos[1], lo[1], hi[1]), wp.clamp(pos[2], lo[2], hi[2]))
+    x[p] = clamp_to_box(pos, lo, hi)
     v[p] = wp.vec3(0.0, 0.0, -(speed0 + gravity * age))
     affine[p] = wp.mat33(0.0)
     deform[p] = wp.identity(3, dtype=float)

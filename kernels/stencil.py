@@ -1,4 +1,5 @@
-"""The quadratic B-spline stencil of MLS-MPM (wp.funcs shared by ``kernels.mpm``'s transfers).
+"""The quadratic B-spline stencil of MLS-MPM (wp.funcs shared by ``kernels.mpm``'s transfers and
+``kernels.sand_tools``).
 
 A particle at x on a grid at ``origin`` with cell dx touches the 3×3×3 nodes from
 ``stencil_base``; node ``base + (i, j, k)`` has weight wx[i]·wy[j]·wz[k].
@@ -63,3 +64,24 @@ def affine_momentum(affine: wp.mat33, stress: wp.mat33, volume: float, mass: flo
                     inv_dx: float) -> wp.mat33:
     """MLS-MPM affine momentum (kg/s) with the stress fused in: m C − dt V₀ (4/dx²) τ."""
     return mass * affine - (dt * volume * 4.0 * inv_dx * inv_dx) * stress
+
+
+@wp.func
+def node_momentum(st: Stencil, i: int, j: int, k: int, dx: float, momentum: wp.vec3, affine: wp.mat33) -> wp.vec3:
+    """APIC momentum (kg·m/s) a particle gives node ``base + (i, j, k)``: w·(m v + A (x_i − x_p)),
+    with ``momentum`` = m v and ``affine`` = A from ``affine_momentum``."""
+    return node_weight(st, i, j, k) * (momentum + affine * node_offset(st, i, j, k, dx))
+
+
+@wp.func
+def scatter_to_node(grid_mv: wp.array3d(dtype=wp.vec3), grid_m: wp.array3d(dtype=float), base: wp.vec3i,
+                    i: int, j: int, k: int, momentum: wp.vec3, mass: float):
+    """Add ``momentum`` (kg·m/s) and ``mass`` (kg) to node ``base + (i, j, k)`` (atomically)."""
+    wp.atomic_add(grid_mv, base[0] + i, base[1] + j, base[2] + k, momentum)
+    wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, mass)
+
+
+@wp.func
+def clamp_to_box(x: wp.vec3, lo: wp.vec3, hi: wp.vec3) -> wp.vec3:
+    """x clamped, component by component, into the box [lo, hi]."""
+    return wp.vec3(wp.clamp(x[0], lo[0], hi[0]), wp.clamp(x[1], lo[1], hi[1]), wp.clamp(x[2], lo[2], hi[2]))

@@ -15,6 +15,18 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 
+@wp.func
+def link(means: wp.array(dtype=wp.vec2), k: int) -> wp.vec2:
+    """μ_{k+1} − μ_k (the spring term's difference starting at point k)."""
+    return means[k + 1] - means[k]
+
+
+@wp.func
+def bend(means: wp.array(dtype=wp.vec2), k: int) -> wp.vec2:
+    """μ_{k−1} − 2μ_k + μ_{k+1} (the smoothness term's second difference centred at point k)."""
+    return means[k - 1] - 2.0 * means[k] + means[k + 1]
+
+
 @wp.kernel
 def stroke_energy_forward(
     means: wp.array(dtype=wp.vec2),
@@ -28,16 +40,11 @@ def stroke_energy_forward(
     s = point_stroke[p]
     end = offsets[s + 1]
     if p + 1 < end:
-        d = means[p + 1] - means[p]
+        d = link(means, p)
         wp.atomic_add(spring, s, wp.dot(d, d))
         if p > offsets[s]:
-            b = means[p - 1] - 2.0 * means[p] + means[p + 1]
+            b = bend(means, p)
             wp.atomic_add(smooth, s, wp.dot(b, b))
-
-
-@wp.func
-def bend(means: wp.array(dtype=wp.vec2), k: int) -> wp.vec2:
-    return means[k - 1] - 2.0 * means[k] + means[k + 1]
 
 
 @wp.kernel
@@ -58,9 +65,9 @@ def stroke_energy_backward(
     gb = grad_smooth[s]
     g = wp.vec2(0.0, 0.0)
     if p + 1 < end:
-        g -= 2.0 * gs * (means[p + 1] - means[p])
+        g -= 2.0 * gs * link(means, p)
     if p - 1 >= start:
-        g += 2.0 * gs * (means[p] - means[p - 1])
+        g += 2.0 * gs * link(means, p - 1)
     # smoothness terms centred at k = p-1, p, p+1 (valid for start < k < end-1)
     if p - 1 > start:
         g += 2.0 * gb * bend(means, p - 1)

@@ -3,7 +3,7 @@
 A schedule is an (N, 2) float64 array: stroke i is laid from time ``schedule[i, 0]`` to
 ``schedule[i, 1]``, 0 ≤ start < end ≤ 1 (the fraction of the process). Strokes whose intervals
 overlap are laid at the same time. Rendering the baselines with the same renderer as our own
-order makes their DDC comparable (METHOD §8, the paper's Table 1).
+order makes their DDC comparable (README, Evaluation).
 
 * ``grid_parallel_schedule``: Paint Transformer's order (Liu et al. 2021): coarse-to-fine levels,
   level k splits the canvas into a 2^k × 2^k grid and every cell lays its strokes at once.
@@ -27,17 +27,6 @@ PT_STROKES_PER_CELL = 8   # Paint Transformer predicts 8 strokes per patch and l
 MAX_LEVELS = 6
 
 
-def stroke_extent(strokes: Strokes) -> np.ndarray:
-    """(N,) footprint size of every stroke, px: the longer side of its kernel centres' bounding
-    box plus 6 σ (the 3σ visible reach on both sides) of its larger scale."""
-    if strokes.n_strokes == 0:
-        return np.zeros(0)
-    starts = strokes.offsets[:-1]
-    m = strokes.means.astype(np.float64)
-    side = np.maximum(np.maximum.reduceat(m, starts, axis=0) - np.minimum.reduceat(m, starts, axis=0), 0.0)
-    return side.max(axis=1) + 6.0 * strokes.scales.astype(np.float64).max(axis=1)
-
-
 def pt_levels(n_strokes: int, strokes_per_cell: int = PT_STROKES_PER_CELL) -> int:
     """Number of Paint Transformer levels: the most whose cells (1 + 4 + … + 4^(K−1)) can each get
     ``strokes_per_cell`` strokes, at least 1 and at most 6."""
@@ -50,9 +39,10 @@ def pt_levels(n_strokes: int, strokes_per_cell: int = PT_STROKES_PER_CELL) -> in
 def grid_parallel_schedule(strokes: Strokes, levels: int | None = None, hold: float = 0.0) -> np.ndarray:
     """Paint Transformer's grid-parallel, coarse-to-fine schedule of the strokes.
 
-    1. Strokes are sorted by ``stroke_extent``, largest first, and dealt to K levels (default
-       ``pt_levels``) in proportion to their cell counts 4^k, as Paint Transformer's fixed
-       number of strokes per patch gives: level 0 gets the broadest N·1/Σ4^j, the last the finest.
+    1. Strokes are sorted by footprint (``StrokeGeometry.extents``), largest first, and dealt to
+       K levels (default ``pt_levels``) in proportion to their cell counts 4^k, as Paint
+       Transformer's fixed number of strokes per patch gives: level 0 gets the broadest
+       N·1/Σ4^j, the last the finest.
     2. Level k is the time slot [k/K, (k+1)/K]; it splits the canvas into 2^k × 2^k cells and
        puts each stroke in the cell of its centre.
     3. Within the slot all cells work at once: the j-th stroke of every cell (largest first) is
@@ -67,7 +57,7 @@ def grid_parallel_schedule(strokes: Strokes, levels: int | None = None, hold: fl
         raise SandwarpError(f"levels must be between 1 and {MAX_LEVELS}, got {k_levels}")
     if not 0.0 <= hold < 1.0:
         raise SandwarpError(f"hold must be in [0, 1), got {hold}")
-    by_size = np.argsort(-stroke_extent(strokes), kind="stable")
+    by_size = np.argsort(-strokes.extents, kind="stable")
     share = np.cumsum([4.0 ** k for k in range(k_levels)])
     bounds = np.round(n * share / share[-1]).astype(np.int64)  # sorted position < bounds[k] → level ≤ k
     level = np.empty(n, np.int64)

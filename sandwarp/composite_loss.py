@@ -1,14 +1,15 @@
 """The reconstruction loss of the subtractive renderer in one Warp launch (``kernels/composite.py``).
 
 ``composite_mse(density, target, background, absorption)`` equals
-``torch.mean((composite(density, background, absorption) − target)²)`` and is differentiable
-with respect to the density; the gradient is computed by the same launch as the loss, so an
-iteration saves the composite's and the loss's torch kernels and their autograd graph.
+``torch.mean((composite(density, background, absorption) − target)²)`` (``sandwarp.colour``) and
+is differentiable with respect to the density; the gradient is computed by the same launch as
+the loss, so an iteration saves the composite's and the loss's torch kernels and their autograd
+graph.
 
 ``composite_losses`` also returns the excess sand ``mean_p max(S_p − s_full, 0)²`` from the same
-launch, with s_full = max_c b_c / a_c the density from which every channel is black: sand
-beyond it changes no colour, so the squared error has no gradient there (the fit's
-``excess_weight`` term, ``sandwarp.fit.config``).
+launch, with s_full = max_c b_c / a_c (``sandwarp.colour.full_density``) the density from which
+every channel is black: sand beyond it changes no colour, so the squared error has no gradient
+there (the fit's ``excess_weight`` term, ``sandwarp.fit.config``).
 """
 
 from __future__ import annotations
@@ -16,16 +17,11 @@ from __future__ import annotations
 import torch
 import warp as wp
 
+from sandwarp.colour import full_density
 from sandwarp.kernels import composite as K
 from sandwarp.warp_bridge import launch_scope, warp_view
 
 BLOCK = int(K.BLOCK)
-
-
-def full_density(background, absorption) -> float:
-    """s_full = max_c b_c / a_c over channels with a_c > 0: every channel is 0 from this density on."""
-    ratios = [float(b) / float(a) for b, a in zip(background, absorption) if float(a) > 0]
-    return max(ratios) if ratios else float("inf")
 
 
 class _CompositeLosses(torch.autograd.Function):

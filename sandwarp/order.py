@@ -1,4 +1,5 @@
-"""Drawing order (METHOD §6): regions in plan order, coarse before fine, the hand moving on.
+"""Drawing order (README, Planning, order and the process video): regions in plan order, coarse
+before fine, the hand moving on.
 
 1. Groups: strokes of a plan region are drawn when the plan draws that region (its ``order``:
    backdrop, ground, then each subject's parts, each followed by its details); strokes with
@@ -7,8 +8,8 @@
 2. A region drawn by its contour (``method == "contour"``: subject parts) starts with its
    silhouette: the strokes near the region's edge, traced once around it (clockwise from the
    top), then its mass.
-3. The rest of a group is cut into coarse-to-fine bands by size (the geometric-mean σ,
-   √(σ_x σ_y), in px): broad strokes first.
+3. The rest of a group is cut into coarse-to-fine bands by size (``sizes``: the geometric-
+   mean σ, √(σ_x σ_y), in px): broad strokes first.
 4. Inside a band, the hand sweeps top to bottom in horizontal strips, and inside a strip it
    moves from the pen's position (the end of the last stroke; the top-left corner at first)
    to the nearest start of a stroke not drawn yet, so it moves on to a neighbour instead of
@@ -34,17 +35,6 @@ MAX_STRIPS = 12          # at most this many top-to-bottom strips per band
 STROKES_PER_BAND = 12   # a group gets one size band per this many strokes …
 MAX_BANDS = 3           # … up to this many
 OUTLINE_REACH = 0.03    # silhouette strokes lie within this share of the image diagonal of the edge
-
-
-def stroke_size(strokes: Strokes) -> np.ndarray:
-    """(N,) geometric-mean σ of every stroke, px (its breadth)."""
-    s = np.maximum(strokes.scales.astype(np.float64), 1e-9)
-    return np.sqrt(s[:, 0] * s[:, 1])
-
-
-def stroke_ends(strokes: Strokes) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 2) first and (N, 2) last kernel centre of every stroke, px."""
-    return strokes.means[strokes.offsets[:-1]].astype(np.float64), strokes.means[strokes.offsets[1:] - 1].astype(np.float64)
 
 
 def group_keys(strokes: Strokes, plan=None) -> np.ndarray:
@@ -156,8 +146,8 @@ def drawing_order(strokes: Strokes, plan=None) -> np.ndarray:
     if n == 0:
         return order
     keys = group_keys(strokes, plan)
-    size = stroke_size(strokes)
-    starts, ends = stroke_ends(strokes)
+    size = strokes.sizes
+    starts, ends = strokes.ends
     contours = {} if plan is None else {r.order: r for r in plan.regions if r.method == "contour"}
     centres = strokes.centres if contours else None
     pen = np.zeros(2)
@@ -189,7 +179,7 @@ def last_overlapped_deposit(strokes: Strokes, order: np.ndarray) -> np.ndarray:
     −1 for deposits.  Kernels overlap where their 3σ discs (radius 3·max σ of their stroke) meet."""
     n = strokes.n_strokes
     out = np.full(n, -1, np.int64)
-    point_stroke = np.repeat(np.arange(n), np.diff(strokes.offsets))
+    point_stroke = strokes.point_stroke
     wiping = strokes.kind[point_stroke] != DEPOSIT
     if not wiping.any() or wiping.all():
         return out
@@ -251,5 +241,5 @@ def travel(strokes: Strokes, order: np.ndarray | None = None) -> float:
     """Total pen travel between strokes (end of one to start of the next) in drawing order, px."""
     order = strokes.order if order is None else np.asarray(order)
     seq = np.argsort(order, kind="stable")
-    starts, ends = stroke_ends(strokes)
+    starts, ends = strokes.ends
     return float(np.linalg.norm(starts[seq[1:]] - ends[seq[:-1]], axis=1).sum())

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sandwarp.splat import composite, splat_density
+from sandwarp.colour import composite
+from sandwarp.splat import splat_density
+from sandwarp.stroke_geometry import offsets_from_counts
 from sandwarp.strokes import DEPOSIT, Strokes
 
 
@@ -20,12 +22,10 @@ def stroke_tensors(strokes: Strokes, device: str | torch.device, subset: np.ndar
         scales, opacity = strokes.scales, strokes.opacity
     else:
         subset = np.asarray(subset, dtype=np.int64)
-        lengths = strokes.lengths[subset]
-        idx = np.concatenate([np.arange(strokes.offsets[i], strokes.offsets[i + 1]) for i in subset]) \
-            if len(subset) else np.zeros(0, dtype=np.int64)
+        idx = strokes.points_of(subset)
         means, angles = strokes.means[idx], strokes.angles[idx]
         scales, opacity = strokes.scales[subset], strokes.opacity[subset]
-        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+        offsets = offsets_from_counts(strokes.counts[subset])
     t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt, device=device)  # noqa: E731
     return (t(means) * scale, t(angles), t(scales) * scale, t(opacity), t(offsets, torch.int32))
 

@@ -3,9 +3,9 @@
     D(x) = Σ_{i deposit} Σ_k α_i G(q_ik(x))  (sand laid; G is the 3σ compact-support Gaussian)
     W(x) = Σ_{i wipe} Σ_k α_i G(q_ik(x))     (sand wiped away, every wipe after every deposit)
     S(x) = max(D(x) − W(x), 0)               (sand density; S = D without wipes)
-    C(x) = max(b − c · S(x), 0)              (per channel; b light-table colour, c absorption)
 
-``splat_density`` is the public entry point; ``composite`` the colour model.
+``splat_density`` is the public entry point; the colour of S, C = max(b − c·S, 0), is
+``sandwarp.colour.composite`` (re-exported here).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import torch
 import warp as wp
 
+from sandwarp.colour import composite  # noqa: F401  (re-exported)
 from sandwarp.kernels import splat as K
 from sandwarp.warp_bridge import launch_scope, warp_view
 
@@ -228,13 +229,3 @@ def splat_density(means: torch.Tensor, angles: torch.Tensor, scales: torch.Tenso
             raise ValueError(f"kind has shape {tuple(kind.shape)}, expected ({opacity.shape[0]},)")
     return _SplatDensity.apply(means.float(), angles.float(), scales.float(), opacity.float(),
                                point_stroke.to(torch.int32), kind, int(height), int(width), capacity)
-
-
-def composite(density: torch.Tensor, background: torch.Tensor, absorption: torch.Tensor) -> torch.Tensor:
-    """Subtractive colour: (H, W) density → (H, W, 3) image C = max(b − c·S, 0)."""
-    return torch.clamp(background.view(1, 1, 3) - absorption.view(1, 1, 3) * density.unsqueeze(-1), min=0.0)
-
-
-def composite_additive(density: torch.Tensor, colour: torch.Tensor) -> torch.Tensor:
-    """Ablation SR: sand as additive light on a black canvas, C = min(k·S, 1) per channel."""
-    return torch.clamp(colour.view(1, 1, 3) * density.unsqueeze(-1), max=1.0)

@@ -6,12 +6,13 @@ A stroke is a deposit (``kind`` 0) or a wipe (``kind`` 1). The sand density at p
     S(x) = max(D(x) − W(x), 0),   C(x) = max(b − c·S(x), 0)
 
 (every wipe acts after every deposit it overlaps). Version 1 files have no ``kind`` and are
-read as all deposits; files of other versions are refused.
+read as all deposits; files of other versions are refused. The strokes' geometry (point →
+stroke map, centres, ends, lengths) is ``sandwarp.stroke_geometry.StrokeGeometry``.
 
 A file names the kernel profile its density was fitted with (key ``profile``); this sandwarp
 writes and renders ``gaussian-3sigma``, the Gaussian with compact support at 3σ,
-G(q) = (e^{−q/2} − e^{−4.5}) / (1 − e^{−4.5}) for q < 9, else 0. A file without the key was
-written before the key existed, all with that profile.
+G(q) = (e^{−q/2} − e^{−4.5}) / (1 − e^{−4.5}) for q < 9, else 0. A file without the key has
+that profile.
 """
 
 from __future__ import annotations
@@ -26,10 +27,10 @@ import numpy as np
 from sandwarp.atomic import atomic_path
 from sandwarp.errors import SandwarpError
 from sandwarp.safe_npz import NpzArrays, int32_range
+from sandwarp.stroke_geometry import DEPOSIT, WIPE, StrokeGeometry
 
 STROKES_FORMAT = "sandwarp.strokes/2"
 READ_FORMATS = ("sandwarp.strokes/1", STROKES_FORMAT)  # version 1: no kind, all deposits
-DEPOSIT, WIPE = 0, 1  # values of ``kind``
 KERNEL_PROFILE = "gaussian-3sigma"  # the profile of kernels/splat.py
 MAX_SIDE = 8192  # px: the largest image a fit makes (``--size`` ≤ 8192)
 MAX_STROKES = 2_000_000
@@ -41,8 +42,8 @@ MAX_META_CHARS = 4 * 1024 * 1024
 
 
 @dataclass
-class Strokes:
-    """N strokes with P Gaussian kernels in all, in image pixels.
+class Strokes(StrokeGeometry):
+    """N strokes with P Gaussian kernels in all, in image pixels (measures: ``StrokeGeometry``).
 
     Attributes:
         height, width: image size, px.
@@ -75,37 +76,8 @@ class Strokes:
     meta: dict = field(default_factory=dict)
     kind: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.kind is None:
-            self.kind = np.zeros(self.n_strokes, dtype=np.int8)
-
-    @property
-    def n_wipes(self) -> int:
-        return int(np.count_nonzero(self.kind == WIPE))
-
-    @property
-    def n_strokes(self) -> int:
-        return int(self.offsets.shape[0] - 1)
-
-    @property
-    def n_kernels(self) -> int:
-        return int(self.means.shape[0])
-
-    @property
-    def lengths(self) -> np.ndarray:
-        """(N,) number of kernels of each stroke."""
-        return np.diff(self.offsets)
-
-    @property
-    def centres(self) -> np.ndarray:
-        """(N, 2) float64 mean kernel centre (x, y) of every stroke, px."""
-        if self.n_strokes == 0:
-            return np.zeros((0, 2))
-        sums = np.add.reduceat(self.means.astype(np.float64), self.offsets[:-1].astype(np.int64), axis=0)
-        return sums / self.lengths[:, None]
-
-    def stroke_points(self, i: int) -> slice:
-        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+    # per-stroke arrays (``select``, ``concat``); a selection's ``order`` keeps the ranks it had
+    STROKE_FIELDS = ("scales", "opacity", "region", "layer", "order", "kind")
 
     def with_order(self, order: np.ndarray) -> "Strokes":
         return replace(self, order=np.asarray(order, dtype=np.int32))
@@ -116,7 +88,7 @@ class Strokes:
         check_sizes(self.height, self.width, self.n_strokes + 1, self.n_kernels)
         n, p = self.n_strokes, self.n_kernels
         if self.offsets.ndim != 1 or n < 0 or self.offsets[0] != 0 or self.offsets[-1] != p \
-                or np.any(np.diff(self.offsets) < 1):
+                or np.any(self.counts < 1):
             raise SandwarpError("strokes: offsets must start at 0, end at the kernel count and grow by ≥ 1")
         expected = {"means": (p, 2), "angles": (p,), "scales": (n, 2), "opacity": (n,),
                     "region": (n,), "layer": (n,), "order": (n,), "kind": (n,), "background": (3,),
@@ -187,13 +159,9 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
     """
     path = Path(path)
     with NpzArrays(path, "strokes") as z:
-        fmt = z.string("format", max_chars=200) if "format" in z else ""
-        if fmt not in READ_FORMATS:
-            raise SandwarpError(f"{path} has format {fmt[:60]!r}; this sandwarp reads "
-                                f"{' and '.join(map(repr, READ_FORMATS))}")
-        required = ["height", "width", "background", "absorption", "offsets", "means", "angles",
-                    "scales", "opacity", "region", "layer"]
-        z.require(required)
+        fmt = z.check_format(READ_FORMATS)
+        z.require(["height", "width", "background", "absorption", "offsets", "means", "angles", "scales",
+                   "opacity", "region", "layer"])
         if fmt == STROKES_FORMAT and "kind" not in z:
             raise SandwarpError(f"{path}: a {STROKES_FORMAT} file must hold kind (0 deposit, 1 wipe per stroke)")
         if "order" not in z and require_order:
@@ -209,12 +177,9 @@ def load_strokes(path: str | os.PathLike, require_order: bool = False) -> Stroke
         except SandwarpError as exc:
             raise SandwarpError(f"{path}: {exc}") from None
         n = n1 - 1
-        for key, shape, integer in (("angles", (p,), False), ("scales", (n, 2), False), ("opacity", (n,), False),
-                                    ("region", (n,), True), ("layer", (n,), True), ("order", (n,), True),
-                                    ("kind", (n,), True),
-                                    ("background", (3,), False), ("absorption", (3,), False)):
-            if key in z:
-                z.numeric(key, shape, integer=integer)
+        z.numeric_where_present((("angles", (p,), False), ("scales", (n, 2), False), ("opacity", (n,), False),
+                                 ("region", (n,), True), ("layer", (n,), True), ("order", (n,), True),
+                                 ("kind", (n,), True), ("background", (3,), False), ("absorption", (3,), False)))
         height = z.scalar_int("height", 1, MAX_SIDE)
         width = z.scalar_int("width", 1, MAX_SIDE)
         meta = z.json_meta("meta", MAX_META_CHARS)
@@ -257,7 +222,7 @@ def coherent_fraction(strokes: Strokes, factor: float = 2.0, groups: np.ndarray 
     if strokes.n_strokes == 0:
         return 1.0
     groups = np.arange(strokes.n_strokes) if groups is None else np.asarray(groups)
-    point_stroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    point_stroke = strokes.point_stroke
     point_group = groups[point_stroke]
     seq = np.argsort(point_group, kind="stable")
     g, pts, sigma = point_group[seq], strokes.means[seq], strokes.scales.max(axis=1)[point_stroke[seq]]

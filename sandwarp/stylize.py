@@ -1,4 +1,5 @@
-"""Stylization (METHOD §1): project a photograph onto the colours the sand renderer can make.
+"""Stylization (README, "The method as implemented"): project a photograph onto the colours the
+sand renderer can make (``sandwarp.colour``).
 
 With one sand colour the renderer's colours form the line C = b − c·S (S ≥ 0), from the light
 table b toward the darkest sand. Each pixel gets the density S that best explains it (least
@@ -13,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# A warm light table and a dense-sand colour of dark umber: C(S=1) = LIGHT_TABLE − ABSORPTION.
-LIGHT_TABLE = np.array([1.0, 0.93, 0.78], dtype=np.float32)
-ABSORPTION = np.array([0.94, 0.89, 0.76], dtype=np.float32)
+from sandwarp.colour import ABSORPTION, LIGHT_TABLE, composite, least_squares_density
+
+density_colour = composite  # the colour model under its name in this module (numpy in, float32 out)
 
 
 @dataclass(frozen=True)
@@ -39,12 +40,6 @@ class StyleConfig:
     seed: int = 0
 
 
-def least_squares_density(rgb: np.ndarray, background: np.ndarray, absorption: np.ndarray) -> np.ndarray:
-    """(H, W, 3) colours → (H, W) S minimising ‖b − c·S − I‖² per pixel (S unclamped)."""
-    c = absorption.astype(np.float64)
-    return ((background.astype(np.float64) - rgb.astype(np.float64)) @ c / (c @ c)).astype(np.float32)
-
-
 def stylize_density(rgb: np.ndarray, background: np.ndarray = LIGHT_TABLE,
                     absorption: np.ndarray = ABSORPTION, config: StyleConfig = StyleConfig()) -> np.ndarray:
     """(H, W, 3) float image in [0, 1] → (H, W) target sand density in [0, max_density]."""
@@ -59,15 +54,10 @@ def stylize_density(rgb: np.ndarray, background: np.ndarray = LIGHT_TABLE,
     return (t * config.max_density).astype(np.float32)
 
 
-def density_colour(density: np.ndarray, background: np.ndarray, absorption: np.ndarray) -> np.ndarray:
-    """(H, W) density → (H, W, 3) colour max(b − c·S, 0) (numpy twin of ``splat.composite``)."""
-    return np.clip(background[None, None] - absorption[None, None] * density[..., None], 0.0, None).astype(np.float32)
-
-
 def stylize(rgb: np.ndarray, background: np.ndarray = LIGHT_TABLE, absorption: np.ndarray = ABSORPTION,
             config: StyleConfig = StyleConfig()) -> np.ndarray:
     """(H, W, 3) photograph → (H, W, 3) sand-painting target on the renderer's colour line."""
-    return density_colour(stylize_density(rgb, background, absorption, config), background, absorption)
+    return composite(stylize_density(rgb, background, absorption, config), background, absorption)
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:

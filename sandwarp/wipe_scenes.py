@@ -1,4 +1,5 @@
-"""Images with light marks inside dark areas, where wipe strokes matter (issue 18's suite).
+"""Images with light marks inside dark areas, where wipe strokes matter (the suite of
+``examples/benchmarks/wipe_gain.py``).
 
 Sand artists draw light lines, stars, highlights and text into a covered area with a finger or
 a brush. These pictures are made of exactly that: a dark field and light marks in it, built at

@@ -79,7 +79,7 @@ def test_cg_every_stroke_one_point_and_loss_is_reconstruction_only():
 
 def test_cg_fit_keeps_one_point_strokes_without_merge_or_split(fits):
     s, summary = fits["CG"].strokes, fits["CG"].summary
-    assert np.all(s.lengths == 1) and summary["strokes"] == summary["kernels"]
+    assert np.all(s.counts == 1) and summary["strokes"] == summary["kernels"]
     assert summary["topology"]["strokes_merged"] == 0 and summary["topology"]["splits"] == 0
     # the one-point strokes remember the initial curve they came from
     assert len(np.unique(fits["CG"].curve)) <= STROKES and len(fits["CG"].curve) == s.n_strokes

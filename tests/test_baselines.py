@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sandwarp.baselines import (grid_parallel_schedule, pt_levels, random_ranks, random_schedule,
-                                raster_ranks, raster_schedule, stroke_extent)
+                                raster_ranks, raster_schedule)
 from sandwarp.errors import SandwarpError
 from sandwarp.strokes import Strokes
 from sandwarp.video import check_schedule, stroke_lengths
@@ -44,7 +44,7 @@ def test_stroke_geometry():
     np.testing.assert_allclose(strokes.centres[1], strokes.means[2:4].mean(0), rtol=1e-6)
     m = strokes.means[0:2]
     expected = np.ptp(m, axis=0).max() + 6 * strokes.scales[0].max()
-    assert stroke_extent(strokes)[0] == pytest.approx(expected, rel=1e-6)
+    assert strokes.extents[0] == pytest.approx(expected, rel=1e-6)
 
 
 def test_grid_parallel_is_concurrent_and_coarse_to_fine():
@@ -55,7 +55,7 @@ def test_grid_parallel_is_concurrent_and_coarse_to_fine():
     level = np.floor(s[:, 0] * levels + 1e-9).astype(int)
     assert np.array_equal(np.unique(level), np.arange(levels))
     assert np.all(s[:, 1] <= (level + 1) / levels + 1e-12)  # a stroke stays inside its level's slot
-    extent = stroke_extent(strokes)
+    extent = strokes.extents
     for k in range(levels - 1):
         assert extent[level == k].min() >= extent[level == k + 1].max()
     centres = strokes.centres

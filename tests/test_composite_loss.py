@@ -3,8 +3,8 @@
 import numpy as np
 import torch
 
+from sandwarp.colour import composite
 from sandwarp.composite_loss import composite_mse
-from sandwarp.splat import composite
 
 
 def test_fused_loss_matches_torch(device):

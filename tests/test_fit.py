@@ -38,7 +38,7 @@ def test_fit_reaches_quality_and_strokes_stay_strokes(tmp_path, name):
     assert summary["topology"]["passes"] > 0
     strokes = load_strokes(tmp_path / "out" / "strokes.npz")
     assert strokes.n_strokes == summary["strokes"] and strokes.n_kernels == summary["kernels"]
-    # the file alone re-renders the reconstruction (DESIGN: another program can do it from the formula,
+    # the file alone re-renders the reconstruction (README, Files: another program can do it from the formula,
     # S = max(D − W, 0) with the wipes of ``kind``)
     png = np.asarray(Image.open(tmp_path / "out" / "reconstruction.png"), dtype=np.float32) / 255
     density = splat_density(*stroke_tensors(strokes, "cpu"), strokes.height, strokes.width,

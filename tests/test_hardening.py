@@ -91,6 +91,20 @@ def nothing_written(folder) -> bool:
     return not folder.exists() or not any(folder.iterdir())
 
 
+def refused_by_every_reader(tmp_path, capsys, good_file, change, words, commands) -> None:
+    """``change`` the arrays of ``good_file`` into ``in/bad.npz``; every command of ``commands(bad, out)``
+    exits 1 with an Error line naming ``words`` and writes nothing under ``out``."""
+    data = strokes_arrays(good_file)
+    change(data)
+    bad = tmp_path / "in" / "bad.npz"
+    bad.parent.mkdir()
+    write_npz(bad, data)
+    out = tmp_path / "out"
+    for argv in commands(bad, out):
+        refused(capsys, argv, words)
+        assert nothing_written(out)
+
+
 # ------------------------------------------------------ security: the token beyond loopback
 
 
@@ -209,17 +223,10 @@ def test_studio_refuses_a_folder_with_an_earlier_session_and_deletes_nothing(tmp
     (lambda d: d.pop("layer"), "layer"),
 ])
 def test_bad_strokes_are_refused_alike_by_every_reader(tmp_path, capsys, good_strokes_file, change, words):
-    data = strokes_arrays(good_strokes_file)
-    change(data)
-    bad = tmp_path / "in" / "bad.npz"
-    bad.parent.mkdir()
-    write_npz(bad, data)
-    out = tmp_path / "out"
-    for argv in (["render-video", str(bad), "-o", str(out / "v.gif"), "--seconds", "0.2", "--device", "cpu"],
-                 ["lift", str(bad), "-o", str(out / "p.npz")],
-                 ["studio", str(bad), "--device", "cpu", "--out", str(out / "studio")]):
-        refused(capsys, argv, words)
-        assert nothing_written(out)
+    refused_by_every_reader(tmp_path, capsys, good_strokes_file, change, words, lambda bad, out: (
+        ["render-video", str(bad), "-o", str(out / "v.gif"), "--seconds", "0.2", "--device", "cpu"],
+        ["lift", str(bad), "-o", str(out / "p.npz")],
+        ["studio", str(bad), "--device", "cpu", "--out", str(out / "studio")]))
 
 
 def test_sizes_are_checked_from_the_headers_before_anything_is_allocated(tmp_path, capsys, good_strokes_file):
@@ -254,16 +261,9 @@ def test_sizes_are_checked_from_the_headers_before_anything_is_allocated(tmp_pat
     (lambda d: d.update(stroke=np.full(len(d["stroke"]), 2**40, np.int64)), "32 bits"),
 ])
 def test_bad_particles_are_refused_by_simulate_and_studio(tmp_path, capsys, good_particles_file, change, words):
-    data = strokes_arrays(good_particles_file)
-    change(data)
-    bad = tmp_path / "in" / "bad.npz"
-    bad.parent.mkdir()
-    write_npz(bad, data)
-    out = tmp_path / "out"
-    for argv in (["simulate", str(bad), "-o", str(out / "sim"), "--seconds", "0.01", "--device", "cpu"],
-                 ["studio", str(bad), "--device", "cpu", "--out", str(out / "studio")]):
-        refused(capsys, argv, words)
-        assert nothing_written(out)
+    refused_by_every_reader(tmp_path, capsys, good_particles_file, change, words, lambda bad, out: (
+        ["simulate", str(bad), "-o", str(out / "sim"), "--seconds", "0.01", "--device", "cpu"],
+        ["studio", str(bad), "--device", "cpu", "--out", str(out / "studio")]))
 
 
 # ------------------------------------------------------------------------- JSON with limits

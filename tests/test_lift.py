@@ -59,7 +59,7 @@ def test_mass_and_counts_follow_density_and_area():
     p = lift_strokes(strokes, budget=budget, seed=2, thickness=thickness)
     assert p.count <= budget
     wpp = p.domain.world_per_pixel
-    stroke_of = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    stroke_of = strokes.point_stroke
     expected = thickness * sampling_density(strokes.opacity)[stroke_of] * kernel_area(
         strokes.scales[stroke_of].astype(np.float64)) * wpp**2
     per_kernel = np.bincount(p.gaussian, weights=p.volumes.astype(np.float64), minlength=strokes.n_kernels)

@@ -1,4 +1,4 @@
-"""Unit tests of the Drucker–Prager return mapping and Hencky helpers (``kernels/mpm.py`` wp.funcs)."""
+"""Unit tests of the Drucker–Prager return mapping and Hencky helpers (``kernels/plasticity.py`` wp.funcs)."""
 
 import math
 

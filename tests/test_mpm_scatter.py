@@ -68,7 +68,7 @@ def test_solver_steps_the_same_with_grouped_and_plain_scatter():
     m = len(x)
     p = Particles(positions=x, velocities=np.zeros((m, 3), np.float32), volumes=np.full(m, 2e-8, np.float32),
                   stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
-                  color=np.ones((m, 3), np.float32), domain=dom, material=SandMaterial())
+                  extinction=np.ones((m, 3), np.float32), domain=dom, material=SandMaterial())
     out = []
     for group in (0, 8):
         sol = MPMSolver(p, SimConfig(scatter_group=group), "cuda:0")

@@ -7,7 +7,7 @@ from scipy.stats import spearmanr
 
 from sandwarp.errors import SandwarpError
 from sandwarp.images import resize_long_side
-from sandwarp.order import drawing_order, order_strokes, silhouette, stroke_ends, stroke_size, travel
+from sandwarp.order import drawing_order, order_strokes, silhouette, travel
 from sandwarp.plan import Plan, Region, classify_strokes, make_plan
 from sandwarp.strokes import Strokes
 
@@ -84,7 +84,7 @@ def test_coarse_before_fine_within_a_region():
     plan = two_region_plan()
     s = classified(random_strokes(n=400, seed=5), plan)
     order = drawing_order(s, plan)
-    size = stroke_size(s)
+    size = s.sizes
     outline, mass = silhouette(s.centres[s.region == 1], size[s.region == 1], plan.region(1).mask, 1.0)
     for rid, members in ((0, np.flatnonzero(s.region == 0)), (1, np.flatnonzero(s.region == 1)[mass])):
         rho, _ = spearmanr(order[members], 1.0 / size[members])
@@ -97,7 +97,7 @@ def test_a_contour_region_starts_with_its_silhouette_traced_around():
     order = drawing_order(s, plan)
     members = np.flatnonzero(s.region == 1)
     centres = s.centres[members]
-    outline, mass = silhouette(centres, stroke_size(s)[members], plan.region(1).mask, 1.0)
+    outline, mass = silhouette(centres, s.sizes[members], plan.region(1).mask, 1.0)
     assert len(outline) >= 10 and len(mass) >= 10
     assert order[members[outline]].max() < order[members[mass]].min()
     assert np.array_equal(np.argsort(order[members[outline]]), np.arange(len(outline)))  # traced in angle order
@@ -117,7 +117,7 @@ def test_chain_sweeps_top_to_bottom_within_a_band():
     s = random_strokes(n=60, seed=9)
     s.scales[:] = 3.0                           # one size: one band
     order = drawing_order(s)
-    starts, _ = stroke_ends(s)
+    starts, _ = s.ends
     rho, _ = spearmanr(order, starts[:, 1])
     assert rho > 0.8
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from sandwarp.cli.main import main
+from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.edits import parse_edits
@@ -27,7 +27,7 @@ def block(domain, lo, hi, spacing, velocity=None, material=None):
     v = np.zeros((m, 3), np.float32) if velocity is None else velocity(x).astype(np.float32)
     return Particles(positions=x, velocities=v, volumes=np.full(m, spacing**3, np.float32),
                      stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
-                     color=np.full((m, 3), 500.0, np.float32), domain=domain, material=material or SandMaterial())
+                     extinction=np.full((m, 3), 500.0, np.float32), domain=domain, material=material or SandMaterial())
 
 
 def air_domain():
@@ -176,8 +176,8 @@ def smear_result(freeze: bool):
                            "speed_threshold": 0.05}] if freeze else [])
     edits = parse_edits({"format": "sandwarp.edits/1", "actions": actions}, p.domain.image_size)
     result = simulate(p, edits, seconds=0.25, progress=False)
-    before, _ = column_maps(p.positions, p.volumes, p.color, p.domain.image_size, 0.005)
-    after, _ = column_maps(result.final.positions, p.volumes, p.color, p.domain.image_size, 0.005)
+    before, _ = column_maps(p.positions, p.volumes, p.extinction, p.domain.image_size, 0.005)
+    after, _ = column_maps(result.final.positions, p.volumes, p.extinction, p.domain.image_size, 0.005)
     return p, result, before[:, 8:24].mean(axis=1), after[:, 8:24].mean(axis=1)
 
 
@@ -284,8 +284,9 @@ def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
         {"type": "pour", "start": 0.0, "duration": 0.02, "path": [[10, 10], [12, 10]], "rate": 20, "radius": 2,
          "height": 3}]}))
     out = tmp_path / "sim"
-    main(["simulate", str(particles), "-o", str(out), "--edits", str(edits), "--seconds", "0.04", "--fps", "50",
-          "--device", "cpu"])
+    code, _, err = run_cli(["simulate", particles, "-o", out, "--edits", edits, "--seconds", 0.04, "--fps", 50,
+                            "--device", "cpu"], capsys)
+    assert code == 0, err
     record = json.loads((out / "sim.json").read_text())
     assert record["particles"]["final"] > record["particles"]["initial"]  # the pour added sand
     assert record["mass_kg"]["final"] == pytest.approx(record["mass_kg"]["initial"] + 20e-3 * 0.02, rel=0.05)
@@ -294,7 +295,9 @@ def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
     assert (out / "final.png").is_file() and (out / "oblique.png").is_file()
     assert load_particles(out / "final.npz").count == record["particles"]["final"]
     # a shorter rerun into the same folder leaves no stale frames behind
-    main(["simulate", str(particles), "-o", str(out), "--seconds", "0.02", "--fps", "50", "--device", "cpu"])
+    code, _, err = run_cli(["simulate", particles, "-o", out, "--seconds", 0.02, "--fps", 50, "--device", "cpu"],
+                           capsys)
+    assert code == 0, err
     assert len(sim_frames(out)[0]) == 2
 
     bad_edits = tmp_path / "bad.json"
@@ -306,16 +309,12 @@ def test_simulate_cli_writes_sim_dir_and_refuses_bad_input(tmp_path, capsys):
     data["velocities"] = data["velocities"].copy()
     data["velocities"][0, 0] = np.inf
     np.savez(nan, **data)
-    for args in (["simulate", str(nan), "-o", str(tmp_path / "sim_nan")],
-                 ["simulate", str(particles), "-o", str(tmp_path / "sim_bad"), "--edits", str(bad_edits)],
-                 ["simulate", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "sim_missing")]):
-        capsys.readouterr()
-        with pytest.raises(SystemExit) as exc:
-            main(args)
-        assert exc.value.code == 1
-        err = capsys.readouterr().err.strip().splitlines()
-        assert err[-1].startswith("Error: ")
-        assert not (tmp_path / args[3].split("/")[-1]).exists()
+    for args in (["simulate", nan, "-o", tmp_path / "sim_nan"],
+                 ["simulate", particles, "-o", tmp_path / "sim_bad", "--edits", bad_edits],
+                 ["simulate", tmp_path / "missing.npz", "-o", tmp_path / "sim_missing"]):
+        code, _, err = run_cli(args, capsys)
+        assert code == 1 and err.strip().splitlines()[-1].startswith("Error: ")
+        assert not args[3].exists()
     assert sorted(x.name for x in tmp_path.iterdir()) == sorted(["particles.npz", "edits.json", "sim", "bad.json",
                                                                   "nan.npz"])
 
@@ -388,4 +387,4 @@ def test_pour_emission_kernel_places_a_falling_stream(device):
     np.testing.assert_allclose(v[:, 2], -(0.3 + 9.81 * age), atol=1e-3)
     assert age.max() > 0.04 and age.min() < 0.01  # released over the whole window
     np.testing.assert_allclose(sol.volumes(), 1e-9)
-    np.testing.assert_array_equal(sol.color[:2000], np.tile([1, 2, 3], (2000, 1)))
+    np.testing.assert_array_equal(sol.extinction[:2000], np.tile([1, 2, 3], (2000, 1)))

@@ -7,7 +7,7 @@ import aiohttp
 import numpy as np
 import pytest
 
-from sandwarp.cli.main import main  # noqa: E402
+from cli_helpers import run_cli  # noqa: E402
 from sandwarp.physics.config import SimConfig  # noqa: E402
 from sandwarp.physics.particles import load_particles  # noqa: E402
 from sandwarp.physics.render import column_maps  # noqa: E402
@@ -85,9 +85,10 @@ def test_recorded_session_replays_to_the_same_state_with_simulate(tmp_path, caps
     live = session.solver.to_particles()
     record = json.loads((tmp_path / "studio" / "studio.json").read_text())
     assert record["seconds"] == session.time
-    capsys.readouterr()
-    main(["simulate", str(tmp_path / "studio" / "start.npz"), "--edits", str(tmp_path / "studio" / "edits.json"),
-          "--seconds", repr(record["seconds"]), "--device", "cpu", "-o", str(tmp_path / "replay")])
+    studio = tmp_path / "studio"
+    code, _, err = run_cli(["simulate", studio / "start.npz", "--edits", studio / "edits.json", "--seconds",
+                            repr(record["seconds"]), "--device", "cpu", "-o", tmp_path / "replay"], capsys)
+    assert code == 0, err
     replay = load_particles(tmp_path / "replay" / "final.npz")
     assert replay.count == live.count
     np.testing.assert_array_equal(replay.positions, live.positions)
@@ -95,8 +96,8 @@ def test_recorded_session_replays_to_the_same_state_with_simulate(tmp_path, caps
     # the smear and the wipe really moved sand: a trough along the smear's row
     dom = live.domain
     before, _ = column_maps(session.start_particles.positions, session.start_particles.volumes,
-                            session.start_particles.color, dom.image_size, dom.world_per_pixel)
-    after, _ = column_maps(live.positions, live.volumes, live.color, dom.image_size, dom.world_per_pixel)
+                            session.start_particles.extinction, dom.image_size, dom.world_per_pixel)
+    after, _ = column_maps(live.positions, live.volumes, live.extinction, dom.image_size, dom.world_per_pixel)
     assert after[11:13, 8:14].mean() < 0.5 * before[11:13, 8:14].mean()
 
 
@@ -308,7 +309,5 @@ def test_studio_cli_refuses_bad_input_with_one_error_line(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     np.savez(bad, format=np.array("something.else/1"))
     for args in (["studio", str(tmp_path / "missing.png")], ["studio", str(bad)]):
-        with pytest.raises(SystemExit) as exc:
-            main(args + ["--device", "cpu", "--out", str(tmp_path / "out")])
-        assert exc.value.code == 1
-        assert capsys.readouterr().err.strip().splitlines()[-1].startswith("Error: ")
+        code, _, err = run_cli(args + ["--device", "cpu", "--out", tmp_path / "out"], capsys)
+        assert code == 1 and err.strip().splitlines()[-1].startswith("Error: ")

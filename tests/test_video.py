@@ -80,7 +80,7 @@ def test_frames_at_stroke_boundaries_equal_partial_renderings(device):
         assert psnr(frames[f], render_strokes(s, device, subset=np.arange(f))) >= 50.0
     # half-way through stroke 0: the first half of its kernels, the current one half laid
     half = list(process_frames(s, np.array([[0.0, 1.0]] + [[1.0, 1.0]] * (n - 1)), 3, device=device))[1]
-    k = s.lengths[0]
+    k = s.counts[0]
     sub = Strokes(**{**s.__dict__, "offsets": np.array([0, k], np.int32), "means": s.means[:k],
                      "angles": s.angles[:k], "scales": s.scales[:1], "opacity": s.opacity[:1],
                      "region": s.region[:1], "layer": s.layer[:1], "order": np.zeros(1, np.int32), "kind": s.kind[:1]})

@@ -49,11 +49,13 @@ import json
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import skimage.data
+from fit_suite import (add_output_arguments, add_size_arguments, fit_sizes, parse_suite_args, run_or_exit,
+                       scaled_topology)
 from PIL import Image
 from tqdm import tqdm
 
@@ -70,7 +72,6 @@ from sandwarp.warp_bridge import resolve_device
 
 DEFAULT_IMAGES = ("astronaut", "chelsea", "coffee", "rocket")
 CPU_DEFAULTS = {"size": 128, "strokes": 200, "iterations": 200}
-MIN_TOPOLOGY_EVERY = 5
 NO_FLAGS = {"no_curve_guidance": False, "additive": False, "no_stroke_merge": False, "no_stroke_split": False,
             "no_wipe": False}
 
@@ -107,15 +108,8 @@ def variant_config(preset: str, variant: Variant, size: int | None, strokes: int
                    iterations: int | None) -> FitConfig:
     """The preset with the sizes replaced and the variant's flags applied as ``sandwarp fit`` applies
     them; the topology interval and freeze scaled with the iterations (see the module docstring)."""
-    preset_cfg = PRESETS[preset]
     cfg = fit_config_from_options(preset, iterations, strokes, None, size, None, **{**NO_FLAGS, **variant.flags})
-    if cfg.iterations != preset_cfg.iterations:
-        ratio = cfg.iterations / preset_cfg.iterations
-        topo = preset_cfg.topology
-        cfg = replace(cfg, topology=replace(cfg.topology,
-                                            every=max(MIN_TOPOLOGY_EVERY, round(topo.every * ratio)),
-                                            freeze_last=round(topo.freeze_last * ratio)))
-    return cfg
+    return scaled_topology(cfg, preset)
 
 
 def photograph(name: str, folder: Path) -> Path:
@@ -235,42 +229,27 @@ def parse_args(argv):
     ap.add_argument("--images", default=",".join(DEFAULT_IMAGES), help="comma-separated skimage.data names")
     ap.add_argument("--preset", choices=sorted(PRESETS), default=None,
                     help="default: paper on CUDA, preview on a CPU")
-    ap.add_argument("--size", type=int, default=None, help="long side of the fits, px")
-    ap.add_argument("--strokes", type=int, default=None, help="initial curves")
-    ap.add_argument("--iterations", type=int, default=None)
+    add_size_arguments(ap, "long side of the fits, px", "initial curves")
     ap.add_argument("--frames", type=int, default=48, help="process frames per order")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--lpips-weights", default=None, help="LPIPS state_dict (see sandwarp.metrics.lpips)")
     ap.add_argument("--per-image", action="store_true", help="also print one table per image")
-    ap.add_argument("--keep", default=None, help="keep every fit's output folder under this folder")
-    ap.add_argument("--json", default=None, help="write all numbers to this JSON file")
-    args = ap.parse_args(argv)
-    args.images = [s.strip() for s in args.images.split(",") if s.strip()]
-    if not args.images:
-        ap.error("--images names no image")
-    for name in ("size", "strokes", "iterations"):
-        value = getattr(args, name)
-        if value is not None and value < (16 if name == "size" else 1):
-            ap.error(f"--{name} must be at least {16 if name == 'size' else 1}")
+    add_output_arguments(ap)
+    args = parse_suite_args(ap, argv, {"size": 16, "strokes": 1, "iterations": 1})
     if args.frames < 2:
         ap.error("--frames must be at least 2")
     return args
 
 
 def main(argv=None):
-    args = parse_args(argv)
-    try:
-        run(args)
-    except SandwarpError as exc:
-        raise SystemExit(f"Error: {exc}") from None
+    run_or_exit(run, parse_args(argv))
 
 
 def run(args) -> None:
     device = resolve_device(args.device)
     on_gpu = device.startswith("cuda")
     preset = args.preset or ("paper" if on_gpu else "preview")
-    sizes = {k: getattr(args, k) if getattr(args, k) is not None or on_gpu else CPU_DEFAULTS[k]
-             for k in CPU_DEFAULTS}
+    sizes = fit_sizes(args, on_gpu, CPU_DEFAULTS)
     configs = {v.label: variant_config(preset, v, **sizes) for v in VARIANTS}
     base = configs[FULL]
     lpips = load_lpips(args.lpips_weights, device) if args.lpips_weights else None

@@ -45,7 +45,7 @@ def sand_block(count: int, dx: float = 0.002) -> Particles:
     m = len(x)
     return Particles(positions=x, velocities=np.zeros((m, 3), np.float32), volumes=np.full(m, spacing**3, np.float32),
                      stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
-                     color=np.full((m, 3), 2000.0, np.float32), domain=dom, material=SandMaterial())
+                     extinction=np.full((m, 3), 2000.0, np.float32), domain=dom, material=SandMaterial())
 
 
 def bench(count: int, device: str, steps: int, graph: bool, scatter_group: int) -> dict:

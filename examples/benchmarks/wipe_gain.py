@@ -12,7 +12,7 @@ None: the wipes come out of the strokes) and once with ``--no-wipe`` (wipes 0). 
 are of each reconstruction against the stylized target the fit used.
 
 The table lists per image both PSNRs, the gain, the wipe budget and the final stroke counts;
-then the mean gain on the light-marks suite (issue 18 asks ≥ 1.5 dB) and the worst loss on the
+then the mean gain on the light-marks suite (asked: ≥ 1.5 dB) and the worst loss on the
 ordinary photographs (asked: no worse than 0.2 dB). Defaults: on a CPU 128 px, 200 curves ×
 12 points, 300 iterations; on CUDA the preset's sizes (preview unless ``--preset``). With fewer
 iterations than the preset's, the topology schedule is scaled in the same proportion.
@@ -25,15 +25,15 @@ import json
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from fit_suite import (add_output_arguments, add_size_arguments, fit_sizes, parse_suite_args, run_or_exit,
+                       scaled_topology)
 from PIL import Image
-from sandwarp.cli.options import fit_config_from_options
 
 from sandwarp.atomic import write_text
-from sandwarp.errors import SandwarpError
+from sandwarp.cli.options import fit_config_from_options
 from sandwarp.fit.api import fit_image
 from sandwarp.fit.config import PRESETS, FitConfig
 from sandwarp.warp_bridge import resolve_device
@@ -41,22 +41,15 @@ from sandwarp.wipe_scenes import ORDINARY, PHOTOGRAPHS, SCENES, suite_image
 
 MARKS = (*SCENES, *PHOTOGRAPHS)
 CPU_DEFAULTS = {"size": 128, "strokes": 200, "iterations": 300}
-MIN_TOPOLOGY_EVERY = 5
 ASKED_GAIN_DB, ASKED_LOSS_DB = 1.5, 0.2
 
 
 def config(preset: str, size, strokes, iterations, no_wipe: bool) -> FitConfig:
     """The preset with the sizes replaced, ``--no-wipe`` or not, as ``sandwarp fit`` maps them;
     the topology interval and freeze scaled with the iterations."""
-    base = PRESETS[preset]
     cfg = fit_config_from_options(preset, iterations, strokes, None, size, None, False, False, False, False,
                                   no_wipe=no_wipe)
-    if cfg.iterations != base.iterations:
-        ratio = cfg.iterations / base.iterations
-        every = max(MIN_TOPOLOGY_EVERY, round(base.topology.every * ratio))
-        cfg = replace(cfg, topology=replace(cfg.topology, every=every,
-                                            freeze_last=round(base.topology.freeze_last * ratio)))
-    return cfg
+    return scaled_topology(cfg, preset)
 
 
 def write_image(name: str, size: int, folder: Path) -> Path:
@@ -112,37 +105,22 @@ def parse_args(argv):
     ap.add_argument("--images", default=",".join((*MARKS, *ORDINARY)),
                     help="comma-separated scene names of sandwarp.wipe_scenes or skimage.data names")
     ap.add_argument("--preset", choices=sorted(PRESETS), default=None, help="default: preview")
-    ap.add_argument("--size", type=int, default=None, help="long side of the fits, px (≥ 16)")
-    ap.add_argument("--strokes", type=int, default=None, help="strokes of every fit, wipes included (≥ 2)")
-    ap.add_argument("--iterations", type=int, default=None)
+    add_size_arguments(ap, "long side of the fits, px (≥ 16)", "strokes of every fit, wipes included (≥ 2)")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--no-plan", action="store_true", help="fit without a semantic plan (uniform seeds)")
-    ap.add_argument("--keep", default=None, help="keep every fit's output folder under this folder")
-    ap.add_argument("--json", default=None, help="write all numbers to this JSON file")
-    args = ap.parse_args(argv)
-    args.images = [s.strip() for s in args.images.split(",") if s.strip()]
-    if not args.images:
-        ap.error("--images names no image")
-    for name, low in (("size", 16), ("strokes", 2), ("iterations", 1)):
-        value = getattr(args, name)
-        if value is not None and value < low:
-            ap.error(f"--{name} must be at least {low}")
-    return args
+    add_output_arguments(ap)
+    return parse_suite_args(ap, argv, {"size": 16, "strokes": 2, "iterations": 1})
 
 
 def main(argv=None):
-    args = parse_args(argv)
-    try:
-        run(args)
-    except SandwarpError as exc:
-        raise SystemExit(f"Error: {exc}") from None
+    run_or_exit(run, parse_args(argv))
 
 
 def run(args) -> None:
     device = resolve_device(args.device)
     on_gpu = device.startswith("cuda")
     preset = args.preset or "preview"
-    sizes = {k: getattr(args, k) if getattr(args, k) is not None or on_gpu else CPU_DEFAULTS[k] for k in CPU_DEFAULTS}
+    sizes = fit_sizes(args, on_gpu, CPU_DEFAULTS)
     configs = {"wipe": config(preset, **sizes, no_wipe=False), "no wipe": config(preset, **sizes, no_wipe=True)}
     base = configs["wipe"]
     print(f"device {device}; preset {preset}; size {base.size} px; {base.strokes} strokes (wipes included) x "

@@ -55,7 +55,7 @@ def sand(positions: np.ndarray, spacing: float, domain: Domain, material: SandMa
     v = np.zeros((m, 3), np.float32) if velocities is None else velocities.astype(np.float32)
     return Particles(positions=positions.astype(np.float32), velocities=v, volumes=np.full(m, spacing**3, np.float32),
                      stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
-                     color=np.full((m, 3), 500.0, np.float32), domain=domain, material=material)
+                     extinction=np.full((m, 3), 500.0, np.float32), domain=domain, material=material)
 
 
 def run_to_rest(solver: MPMSolver, t_min: float, t_max: float, speed: float = 5e-3, chunk: float = 0.02) -> float:

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from sandwarp.atomic import atomic_dir
+from sandwarp.colour import ABSORPTION, LIGHT_TABLE
 from sandwarp.errors import SandwarpError
 from sandwarp.fit.checkpoint import load_checkpoint, save_checkpoint, target_digest
 from sandwarp.fit.config import FitConfig
@@ -24,7 +25,7 @@ from sandwarp.order import classify_and_order
 from sandwarp.plan import Plan, make_plan, save_plan, stroke_budget
 from sandwarp.progress import progress_bar
 from sandwarp.strokes import Strokes, coherent_fraction, save_strokes
-from sandwarp.stylize import ABSORPTION, LIGHT_TABLE, StyleConfig, stylize
+from sandwarp.stylize import StyleConfig, stylize
 
 
 @dataclass

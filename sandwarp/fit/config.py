@@ -1,4 +1,4 @@
-"""Fit configuration and the two presets (DESIGN.md, Command line)."""
+"""Fit configuration and the two presets (README, ``sandwarp fit``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from sandwarp.errors import SandwarpError
 
 @dataclass(frozen=True)
 class TopologyConfig:
-    """Dynamic topology (METHOD §5), applied every ``every`` iterations until ``freeze_last`` remain.
+    """Dynamic topology (``sandwarp.fit.topology``), applied every ``every`` iterations until ``freeze_last`` remain.
 
     Attributes:
         every: iterations between topology passes.
@@ -127,9 +127,9 @@ class FitConfig:
         checkpoint_every: iterations between checkpoints.
         cuda_graph: on CUDA, capture an iteration in a CUDA graph (once per stroke topology and
             pair-list size) and replay it: an eager iteration is bound by host and launch
-            overhead. Experimental, so off by default: a whole paper fit replayed from graphs
-            once failed with an illegal address, and the fix (only the pair slots binning wrote
-            are read) is not yet confirmed on a GPU. Ignored on the CPU. An execution choice,
+            overhead. Experimental, so off by default: a replay must read only the pair slots
+            that binning wrote, and a whole paper fit replayed from graphs is not confirmed on a
+            GPU. Ignored on the CPU. An execution choice,
             not part of the fit: results agree with eager ones to float rounding, and
             ``--resume`` may change it.
         seed: random seed of the initialisation.

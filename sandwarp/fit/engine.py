@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter
 
+from sandwarp.colour import composite, composite_additive
 from sandwarp.composite_loss import composite_losses
 from sandwarp.fit.adan import Adan, AdanConfig
 from sandwarp.fit.config import FitConfig, TopologyConfig
@@ -29,7 +30,8 @@ from sandwarp.fit.losses import (background_loss, detail_smoothness, geometry_lo
 from sandwarp.fit.params import ScaleBounds, StrokeParams
 from sandwarp.fit.topology import HostStrokes, TopologyReport, append_strokes, apply_topology
 from sandwarp.fit.wipes import WipeMarks, add_wipes, deposit_points, find_marks, near_marks, share_regions
-from sandwarp.splat import PairCapacity, composite, composite_additive, point_strokes, splat_density
+from sandwarp.splat import PairCapacity, point_strokes, splat_density
+from sandwarp.stroke_geometry import offsets_from_counts
 from sandwarp.strokes import DEPOSIT, WIPE
 
 REFERENCE_SIZE = 512  # pixel thresholds and radii of the config refer to a fit of this long side
@@ -305,7 +307,7 @@ class Fitter:
         lengths = np.full(n * per_stroke, k // per_stroke)
         return HostStrokes(means.astype(np.float32), np.repeat(phi, k).astype(np.float32),
                            per_curve["scales"].astype(np.float32), per_curve["opacity"].astype(np.float32),
-                           np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32),
+                           offsets_from_counts(lengths),
                            per_curve["background"].astype(bool), per_curve["region"].astype(np.int32),
                            per_curve["curve"].astype(np.int32), np.full(n * per_stroke, kind, dtype=np.int8))
 

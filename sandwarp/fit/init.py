@@ -1,4 +1,5 @@
-"""Initial strokes (METHOD §5): straight curves of K points, seeded uniformly (per region with a plan).
+"""Initial strokes (README, "The method as implemented"): straight curves of K points, seeded
+uniformly (per region with a plan).
 
 Strokes of a background region that start where the target is smooth are seeded as sweeps:
 long horizontal curves of broad kernels, elongated along the curve. Elsewhere (the foreground,
@@ -15,6 +16,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from sandwarp.fit.config import FitConfig
+from sandwarp.stroke_geometry import offsets_from_counts
 
 SWEEP_SMOOTHNESS = 0.5  # a background seed becomes a sweep where the target's smoothness reaches this
 
@@ -148,5 +150,5 @@ def init_strokes(config: FitConfig, height: int, width: int, rng: np.random.Gene
         lengths = np.ones(len(means), dtype=np.int64)
     return {"means": means.astype(np.float32), "angles": angles.astype(np.float32),
             "scales": scales.astype(np.float32), "opacity": np.full(len(lengths), config.init_opacity, np.float32),
-            "offsets": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32), "background": background,
+            "offsets": offsets_from_counts(lengths), "background": background,
             "region": region, "curve": curve.astype(np.int32)}

@@ -1,5 +1,5 @@
-"""The fit's loss: L = L_rec + λ_x L_excess + λ_g L_geom + λ_s L_scale (METHOD §3 and sandwarp's
-excess term), with its normalisation.
+"""The fit's loss: L = L_rec + λ_x L_excess + λ_g L_geom + λ_s L_scale (README, The method as
+implemented: Loss), with its normalisation.
 
 - L_rec: mean squared error over pixels and channels (colours in [0, 1]).
 - L_excess: mean over pixels of max(S − s_full, 0)², s_full the density from which every
@@ -24,6 +24,7 @@ from scipy.ndimage import gaussian_filter
 from sandwarp.fit.config import FitConfig
 from sandwarp.fit.params import StrokeParams
 from sandwarp.regularizers import stroke_energies
+from sandwarp.stroke_geometry import point_stroke_of
 
 
 def reconstruction_loss(image: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -64,8 +65,7 @@ def stroke_smoothness(smoothness: np.ndarray, means_px: np.ndarray, offsets: np.
     x = np.clip(np.floor(means_px[:, 0]), 0, w - 1).astype(np.int64)
     y = np.clip(np.floor(means_px[:, 1]), 0, h - 1).astype(np.int64)
     lengths = np.diff(np.asarray(offsets, dtype=np.int64))
-    stroke = np.repeat(np.arange(len(lengths)), lengths)
-    sums = np.bincount(stroke, weights=smoothness[y, x].astype(np.float64), minlength=len(lengths))
+    sums = np.bincount(point_stroke_of(offsets), weights=smoothness[y, x].astype(np.float64), minlength=len(lengths))
     return (sums / np.maximum(lengths, 1)).astype(np.float32)
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from sandwarp.splat import point_strokes
+from sandwarp.stroke_geometry import point_stroke_of
 
 ASPECT_MARGIN = 1e-3  # the log-aspect bound lies this far inside log(max_aspect): float32 never reaches it
 FLOOR_MARGIN = 1.001  # the σ floor lies this factor above the trickle width, for the same reason
@@ -102,7 +102,8 @@ class StrokeParams:
             log σ px), leaf tensor; ``scales_px()`` gives σ.
         opacity_logits: (N,) logit α, leaf tensor.
         offsets: (N+1,) int32 stroke offsets (on the device).
-        point_stroke: (P,) int32 stroke of every point (on the device).
+        point_stroke: (P,) int32 stroke of every point (on the device; ``create`` takes it from
+            ``stroke_geometry.point_stroke_of``, the host strokes' map).
         background: (N,) bool, strokes of a background region (host); the broad-stroke prior
             applies to them as far as the target is smooth under them.
         region: (N,) int32 plan region of the stroke's seed, −1 = none (host).
@@ -130,7 +131,7 @@ class StrokeParams:
     kind_device: torch.Tensor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        n = int(self.offsets.shape[0] - 1)
+        n = self.n_strokes
         self.kind = np.zeros(n, dtype=np.int8) if self.kind is None else np.asarray(self.kind, dtype=np.int8)
         if self.kind.any():
             self.kind_device = torch.as_tensor(self.kind.astype(np.int32), device=self.offsets.device)
@@ -143,12 +144,12 @@ class StrokeParams:
         (projected into ``bounds``), α."""
         f = lambda a: torch.tensor(np.asarray(a, dtype=np.float32), device=device, requires_grad=True)  # noqa: E731
         alpha = np.clip(np.asarray(opacity, dtype=np.float64), 1e-4, 1 - 1e-4)
-        offs = torch.tensor(np.asarray(offsets, dtype=np.int32), device=device)
+        index = lambda a: torch.tensor(np.asarray(a, dtype=np.int32), device=device)  # noqa: E731
         return StrokeParams(
             means=f(np.asarray(means) / unit_px), angles=f(angles),
             log_scales=f(bounds.invert(scales)),
             opacity_logits=f(np.log(alpha / (1 - alpha))),
-            offsets=offs, point_stroke=point_strokes(offs, int(np.asarray(means).shape[0])),
+            offsets=index(offsets), point_stroke=index(point_stroke_of(offsets)),
             background=np.asarray(background, dtype=bool), region=np.asarray(region, dtype=np.int32),
             curve=np.asarray(curve, dtype=np.int32),
             unit_px=float(unit_px), bounds=bounds, kind=kind)

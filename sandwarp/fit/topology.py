@@ -1,6 +1,7 @@
-"""Dynamic stroke topology (METHOD §5): prune, point merge, split, stroke merge, reseed.
+"""Dynamic stroke topology (README, The method as implemented: Topology): prune, point merge,
+split and stroke merge; the fitter reseeds after them (``append_strokes``).
 
-Each operation works on host arrays and also returns, for every new point and stroke, the
+Each operation works on ``HostStrokes`` and also returns, for every new point and stroke, the
 row it came from (``point_src``, ``stroke_src``; −1 for a stroke seeded anew), so the
 optimiser's moments follow the parameters they belong to (``Adan.remap``). Every operation
 keeps each stroke's kind (deposit or wipe); strokes merge only with strokes of their kind.
@@ -14,38 +15,31 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sandwarp.fit.config import TopologyConfig
+from sandwarp.stroke_geometry import StrokeGeometry, offsets_from_counts
 
 
 @dataclass
-class HostStrokes:
-    """Activated stroke values on the host (px, rad, σ px, α) plus per-stroke attributes."""
+class HostStrokes(StrokeGeometry):
+    """Activated strokes on the host (``StrokeGeometry``: means px, angles rad, scales σ px,
+    opacity α, offsets, kind) with the fit's per-stroke attributes.
 
-    means: np.ndarray  # (P, 2)
-    angles: np.ndarray  # (P,)
-    scales: np.ndarray  # (N, 2)
-    opacity: np.ndarray  # (N,)
-    offsets: np.ndarray  # (N+1,)
-    background: np.ndarray  # (N,) bool
-    region: np.ndarray  # (N,) int32
-    curve: np.ndarray  # (N,) int32 initial curve
-    kind: np.ndarray | None = None  # (N,) int8, 0 deposit, 1 wipe (default: all deposits)
+    Attributes:
+        background: (N,) bool, strokes of a background region.
+        region: (N,) int32 plan region of the stroke's seed, −1 = none.
+        curve: (N,) int32 initial curve the stroke descends from.
+    """
 
-    def __post_init__(self) -> None:
-        if self.kind is None:
-            self.kind = np.zeros(self.n_strokes, dtype=np.int8)
+    means: np.ndarray
+    angles: np.ndarray
+    scales: np.ndarray
+    opacity: np.ndarray
+    offsets: np.ndarray
+    background: np.ndarray
+    region: np.ndarray
+    curve: np.ndarray
+    kind: np.ndarray | None = None
 
-    @property
-    def n_strokes(self) -> int:
-        return len(self.offsets) - 1
-
-    def point_stroke(self) -> np.ndarray:
-        return np.repeat(np.arange(self.n_strokes), np.diff(self.offsets))
-
-    def select(self, point_src: np.ndarray, offsets: np.ndarray, stroke_src: np.ndarray) -> "HostStrokes":
-        """Strokes rebuilt from source rows (points ``point_src`` grouped by ``offsets``)."""
-        return HostStrokes(self.means[point_src], self.angles[point_src], self.scales[stroke_src],
-                           self.opacity[stroke_src], offsets.astype(np.int32), self.background[stroke_src],
-                           self.region[stroke_src], self.curve[stroke_src], self.kind[stroke_src])
+    STROKE_FIELDS = ("scales", "opacity", "background", "region", "curve", "kind")
 
 
 @dataclass
@@ -71,19 +65,14 @@ def prune(s: HostStrokes, opacity_min: float, radius_min_px: float):
     """Remove strokes with α < opacity_min or cut-off radius 3σ_long < radius_min_px."""
     keep = (s.opacity >= opacity_min) & (3.0 * s.scales.max(axis=1) >= radius_min_px)
     stroke_src = np.flatnonzero(keep)
-    lengths = np.diff(s.offsets)[stroke_src]
-    point_src = np.concatenate([np.arange(s.offsets[i], s.offsets[i + 1]) for i in stroke_src]) \
-        if len(stroke_src) else np.zeros(0, dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    point_src = s.points_of(stroke_src)
+    offsets = offsets_from_counts(s.counts[stroke_src])
     return s.select(point_src, offsets, stroke_src), point_src, stroke_src, int((~keep).sum())
 
 
 def _gaps(s: HostStrokes) -> tuple[np.ndarray, np.ndarray]:
     """Distances between consecutive points, and whether the pair lies in one stroke."""
-    gaps = np.linalg.norm(np.diff(s.means, axis=0), axis=1)
-    same = np.ones(len(gaps), dtype=bool)
-    same[s.offsets[1:-1] - 1] = False
-    return gaps, same
+    return np.linalg.norm(np.diff(s.means, axis=0), axis=1), s.inside_chords
 
 
 def merge_points(s: HostStrokes, min_gap_px: float):
@@ -101,9 +90,8 @@ def merge_points(s: HostStrokes, min_gap_px: float):
             drop[k + 1] = True
             means[k] = 0.5 * (means[k] + means[k + 1])
     point_src = np.flatnonzero(~drop)
-    lengths = np.add.reduceat((~drop).astype(np.int64), s.offsets[:-1])
-    out = s.select(point_src, np.concatenate([[0], np.cumsum(lengths)]), np.arange(s.n_strokes))
-    out.means = means[point_src]
+    offsets = offsets_from_counts(s.per_stroke((~drop).astype(np.int64)))
+    out = replace(s, means=means).select(point_src, offsets, np.arange(s.n_strokes))
     return out, point_src, np.arange(s.n_strokes), int(drop.sum())
 
 
@@ -112,18 +100,19 @@ def split_strokes(s: HostStrokes, factor: float):
     if len(s.means) < 2:
         return s, *_identity(s), 0
     gaps, same = _gaps(s)
-    limit = factor * s.scales.max(axis=1)[s.point_stroke()[:-1]]
+    point_stroke = s.point_stroke
+    limit = factor * s.scales.max(axis=1)[point_stroke[:-1]]
     cuts = np.flatnonzero(same & (gaps > limit)) + 1
     if len(cuts) == 0:
         return s, *_identity(s), 0
     offsets = np.union1d(s.offsets, cuts)
-    stroke_src = s.point_stroke()[offsets[:-1]]
+    stroke_src = point_stroke[offsets[:-1]]
     return s.select(np.arange(len(s.means)), offsets, stroke_src), np.arange(len(s.means)), stroke_src, len(cuts)
 
 
 def _end_tangents(s: HostStrokes) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit tangents at heads and tails, (N, 2) each (one-point strokes: their axis)."""
-    start, end = s.offsets[:-1], s.offsets[1:] - 1
+    start, end = s.end_indices
     axis = np.stack([np.cos(s.angles[start]), np.sin(s.angles[start])], axis=1)
     single = end == start
     nxt = np.where(single, start, start + 1)
@@ -147,7 +136,7 @@ def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
     if n < 2:
         return s, *_identity(s), 0
     s = replace(s, scales=s.scales.copy(), opacity=s.opacity.copy())
-    start, end = s.offsets[:-1], s.offsets[1:] - 1
+    start, end = s.end_indices
     ends = np.concatenate([s.means[start], s.means[end]])  # rows 0..n-1 heads, n..2n-1 tails
     head_t, tail_t = _end_tangents(s)
     tangents = np.concatenate([head_t, tail_t])
@@ -156,7 +145,7 @@ def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
         return s, *_identity(s), 0
     a, b = pairs[:, 0], pairs[:, 1]
     i, j = a % n, b % n
-    lengths = np.diff(s.offsets)
+    lengths = s.counts
     ratio = np.maximum(s.scales[i], s.scales[j]) / np.minimum(s.scales[i], s.scales[j])
     ok = ((i != j) & (np.sum(tangents[a] * tangents[b], axis=1) <= -cfg.merge_cos)
           & np.all(ratio <= cfg.merge_scale_ratio, axis=1)
@@ -174,8 +163,7 @@ def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
         if used[si] or used[sj]:
             continue
         used[si] = used[sj] = True
-        pi = np.arange(s.offsets[si], s.offsets[si + 1])
-        pj = np.arange(s.offsets[sj], s.offsets[sj + 1])
+        pi, pj = s.points_of([si]), s.points_of([sj])
         first = pi if ea >= n else pi[::-1]  # end on the meeting point
         second = pj if eb < n else pj[::-1]  # start at the meeting point
         joins[si] = np.concatenate([first, second])
@@ -186,20 +174,16 @@ def merge_strokes(s: HostStrokes, cfg: TopologyConfig):
     if not joins:
         return s, *_identity(s), 0
     stroke_src = np.flatnonzero(~absorbed)
-    chunks = [joins.get(int(t), np.arange(s.offsets[t], s.offsets[t + 1])) for t in stroke_src]
+    chunks = [joins.get(int(t), s.points_of([t])) for t in stroke_src]
     point_src = np.concatenate(chunks)
-    offsets = np.concatenate([[0], np.cumsum([len(c) for c in chunks])])
+    offsets = offsets_from_counts([len(c) for c in chunks])
     return s.select(point_src, offsets, stroke_src), point_src, stroke_src, len(joins)
 
 
 def append_strokes(s: HostStrokes, new: HostStrokes):
     """``s`` followed by the strokes ``new``; returns (strokes, point_src, stroke_src) with −1 for
     the rows of ``new`` (no optimiser state to carry)."""
-    joined = HostStrokes(np.concatenate([s.means, new.means]), np.concatenate([s.angles, new.angles]),
-                         np.concatenate([s.scales, new.scales]), np.concatenate([s.opacity, new.opacity]),
-                         np.concatenate([s.offsets[:-1], s.offsets[-1] + new.offsets]).astype(np.int32),
-                         np.concatenate([s.background, new.background]), np.concatenate([s.region, new.region]),
-                         np.concatenate([s.curve, new.curve]), np.concatenate([s.kind, new.kind]).astype(np.int8))
+    joined = s.concat(new)
     point_src = np.concatenate([np.arange(len(s.means)), np.full(len(new.means), -1)])
     stroke_src = np.concatenate([np.arange(s.n_strokes), np.full(new.n_strokes, -1)])
     return joined, point_src, stroke_src

@@ -48,10 +48,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.ndimage import binary_dilation, gaussian_filter, grey_closing
 
+from sandwarp.colour import least_squares_density
 from sandwarp.fit.config import FitConfig
 from sandwarp.fit.init import SeedRegion, base_sigma, straight_curves
 from sandwarp.splat import CUTOFF_SIGMA
-from sandwarp.stylize import least_squares_density
+from sandwarp.stroke_geometry import offsets_from_counts
 
 INSIDE_SHARE = 0.5  # a mark lies inside sand: the mean density around it is at least this share of the closing
 MIN_CELL_SIGMAS = 1.0  # the smallest cell side, in σ0
@@ -254,7 +255,7 @@ def add_wipes(init: dict[str, np.ndarray], marks: WipeMarks, config: FitConfig, 
         scales, region, curve, opacity = (np.repeat(a, lengths, axis=0) for a in (scales, region, curve, opacity))
         lengths = np.ones(len(c["means"]), dtype=np.int64)
     n = len(lengths)
-    offsets = np.concatenate([init["offsets"][:-1], init["offsets"][-1] + np.concatenate([[0], np.cumsum(lengths)])])
+    offsets = np.concatenate([init["offsets"][:-1], init["offsets"][-1] + offsets_from_counts(lengths)])
     return {"means": np.concatenate([init["means"], c["means"]]).astype(np.float32),
             "angles": np.concatenate([init["angles"], np.repeat(c["phi"], c["lengths"])]).astype(np.float32),
             "scales": np.concatenate([init["scales"], scales]).astype(np.float32),

@@ -23,8 +23,6 @@ def stroke_in_mask(strokes: Strokes, mask: np.ndarray) -> np.ndarray:
 
     Centres off the canvas count as outside.
     """
-    if strokes.n_strokes == 0:
-        return np.zeros(0)
     mask = np.asarray(mask, bool)
     h, w = mask.shape
     ix = np.floor(strokes.means[:, 0].astype(np.float64) * w / strokes.width).astype(np.int64)
@@ -32,7 +30,7 @@ def stroke_in_mask(strokes: Strokes, mask: np.ndarray) -> np.ndarray:
     on = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
     inside = np.zeros(strokes.n_kernels)
     inside[on] = mask[iy[on], ix[on]]
-    return np.add.reduceat(inside, strokes.offsets[:-1].astype(np.int64)) / strokes.lengths
+    return strokes.per_stroke(inside) / strokes.counts
 
 
 def background_first_fraction(strokes: Strokes, subject_mask: np.ndarray) -> float:
@@ -56,8 +54,7 @@ def background_first_fraction(strokes: Strokes, subject_mask: np.ndarray) -> flo
 
 def fineness(strokes: Strokes) -> np.ndarray:
     """(N,) 1/√(σ_x σ_y), 1/px: larger is finer."""
-    s = strokes.scales.astype(np.float64)
-    return 1.0 / np.sqrt(s[:, 0] * s[:, 1])
+    return 1.0 / strokes.sizes
 
 
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:
@@ -89,11 +86,9 @@ def coarse_to_fine_correlation(strokes: Strokes, groups: np.ndarray | None = Non
 
 
 def arc_lengths(strokes: Strokes) -> np.ndarray:
-    """(N,) length of each stroke's polyline through its kernel centres, px (0 for one kernel)."""
-    point_stroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
-    steps = np.linalg.norm(np.diff(strokes.means.astype(np.float64), axis=0), axis=1)
-    same = point_stroke[:-1] == point_stroke[1:]
-    return np.bincount(point_stroke[:-1][same], weights=steps[same], minlength=strokes.n_strokes)
+    """(N,) length of each stroke's polyline through its kernel centres, px (0 for one kernel;
+    ``StrokeGeometry.arc_lengths``)."""
+    return strokes.arc_lengths
 
 
 def _selected(strokes: Strokes, mask: np.ndarray | None) -> np.ndarray:
@@ -114,7 +109,7 @@ def sweep_fraction(strokes: Strokes, mask: np.ndarray | None = None) -> float:
     their kernel centres inside it count. NaN when no stroke counts.
     """
     s = strokes.scales.astype(np.float64)
-    extent = arc_lengths(strokes) + 2 * s.max(axis=1)
+    extent = strokes.arc_lengths + 2 * s.max(axis=1)
     sweeps = extent >= 3 * 2 * s.min(axis=1)
     return _share(sweeps[_selected(strokes, mask)])
 

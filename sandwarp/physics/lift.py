@@ -14,7 +14,7 @@ each column cell (side = particle spacing) filled at rest density, so the sand s
 without overlaps.  Wipe strokes (``kind`` 1) lay no sand: they are tool passes over the lifted
 deposits (``physics.wipes``).
 
-Colour: the extinction κ (1/m, per channel, stored per particle in ``color``) is calibrated so
+Colour: the extinction κ (1/m, per channel, stored per particle in ``Particles.extinction``) is calibrated so
 the Beer–Lambert render b·exp(−τ) of the particles, τ(x) = Σ_p κ_p V_p W(x − x_p) / w² with the
 renderer's footprint W, reproduces the 2D subtractive render max(b − c·D, 0) of the deposits, i.e. the optical
 depth τ*(x) = −ln(max(b − c·D(x), ε·b)/b) (ε = 1/512, half an 8-bit level, where the 2D render
@@ -37,7 +37,7 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.physics.render import column_maps, footprint_sigma
+from sandwarp.physics.render import SATURATION, column_maps, footprint_sigma
 from sandwarp.physics.wipes import wipe_edits
 from sandwarp.render import density_to_rgb, render_density
 from sandwarp.resources import check_memory
@@ -48,7 +48,6 @@ _FLOOR = math.exp(-0.5 * CUTOFF_Q)
 _G2 = 1.32471795724474602596  # plastic number g (g³ = g + 1): the R2 sequence steps by (1/g, 1/g²)
 CALIBRATION_STEPS = 3  # multiplicative refinements of the extinction
 CALIBRATION_RANGE = (1.0 / 3.0, 3.0)  # bounds on each refinement factor and on the total change
-SATURATION = 1.0 / 512.0  # where the 2D render is black, aim for half an 8-bit level
 R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
 LIFT_BYTES_PER_PARTICLE = 450  # peak host memory of a lift per particle of its budget (measured, 1.6M particles)
 
@@ -174,7 +173,7 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     material = material or SandMaterial()
     wpp = canvas_width / strokes.width
     rho = sampling_density(strokes.opacity) * (strokes.kind == DEPOSIT)  # wipes lay no sand
-    stroke_of = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+    stroke_of = strokes.point_stroke
     kernel_volume = thickness * rho[stroke_of] * kernel_area(strokes.scales[stroke_of].astype(np.float64)) * wpp**2
     live = np.flatnonzero(kernel_volume > 0)
     if live.size == 0:
@@ -214,7 +213,7 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     particles = Particles(
         positions=positions, velocities=np.zeros((m, 3), np.float32), volumes=volumes.astype(np.float32),
         stroke=stroke_of[kernel].astype(np.int32), gaussian=kernel.astype(np.int32),
-        color=kappa.astype(np.float32), domain=domain, material=material,
+        extinction=kappa.astype(np.float32), domain=domain, material=material,
         background=strokes.background.astype(np.float32).copy(),
         meta={"source": "lift", "budget": int(budget), "seed": int(seed), "canvas_width_m": canvas_width,
               "thickness_per_density_m": thickness, "median_extinction_per_m": np.median(kappa, axis=0).tolist(),

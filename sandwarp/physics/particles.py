@@ -1,4 +1,9 @@
-"""Sand particles and their domain (``particles.npz``, format ``sandwarp.particles/1``; DESIGN.md, Files)."""
+"""Sand particles and their domain (``particles.npz``, format ``sandwarp.particles/1``; README, Files).
+
+The file's arrays are ``positions``, ``velocities``, ``volumes``, ``stroke``, ``gaussian``, ``color``
+(the extinction κ, read into ``Particles.extinction``: the key keeps its name, so the format is
+unchanged), ``background``, and the JSON strings ``domain``, ``material`` and ``meta``.
+"""
 
 from __future__ import annotations
 
@@ -137,8 +142,9 @@ class Particles:
         volumes: (M,) float32 rest volume of each particle, m³ (mass = density · volume).
         stroke: (M,) int32 stroke the particle came from, −1 for none (e.g. poured sand).
         gaussian: (M,) int32 kernel (global point index of strokes.npz) it came from, −1 for none.
-        color: (M, 3) float32 optical extinction of the sand per metre of column thickness, per
-            RGB channel (Beer–Lambert κ, 1/m): the rendered colour is b · exp(−Σ κ · thickness).
+        extinction: (M, 3) float32 optical extinction of the sand per metre of column thickness,
+            per RGB channel (Beer–Lambert κ, 1/m): the rendered colour is b · exp(−Σ κ · thickness).
+            Stored under the key ``color`` in particles.npz (``sandwarp.particles/1``).
         domain: the grid.
         material: the sand.
         background: (3,) light-table colour b of the render (stored as an extra array; white when
@@ -151,7 +157,7 @@ class Particles:
     volumes: np.ndarray
     stroke: np.ndarray
     gaussian: np.ndarray
-    color: np.ndarray
+    extinction: np.ndarray
     domain: Domain
     material: SandMaterial = field(default_factory=SandMaterial)
     background: np.ndarray = field(default_factory=lambda: np.ones(3, dtype=np.float32))
@@ -171,12 +177,12 @@ class Particles:
         self.domain.validate()
         m = self.count
         expected = {"positions": (m, 3), "velocities": (m, 3), "volumes": (m,), "stroke": (m,),
-                    "gaussian": (m,), "color": (m, 3), "background": (3,)}
+                    "gaussian": (m,), "extinction": (m, 3), "background": (3,)}
         for name, shape in expected.items():
             got = getattr(self, name).shape
             if got != shape:
                 raise SandwarpError(f"particles: {name} has shape {got}, expected {shape}")
-        for name in ("positions", "velocities", "volumes", "color", "background"):
+        for name in ("positions", "velocities", "volumes", "extinction", "background"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise SandwarpError(f"particles: {name} contains NaN or infinity")
         if m > MAX_PARTICLES:
@@ -186,10 +192,10 @@ class Particles:
         if m and float(self.volumes.max()) > MAX_VOLUME_CELLS * self.domain.dx ** 3:
             raise SandwarpError(f"particles: a volume of {float(self.volumes.max()):.3g} m³ is more than "
                                 f"{MAX_VOLUME_CELLS:g} grid cells (dx = {self.domain.dx:.3g} m)")
-        if m and np.any(self.color < 0):
-            raise SandwarpError("particles: color (extinction) must be ≥ 0")
-        if m and float(self.color.max()) > MAX_EXTINCTION:
-            raise SandwarpError(f"particles: color (extinction) must be ≤ {MAX_EXTINCTION:g} 1/m")
+        if m and np.any(self.extinction < 0):
+            raise SandwarpError("particles: extinction (file key color) must be ≥ 0")
+        if m and float(self.extinction.max()) > MAX_EXTINCTION:
+            raise SandwarpError(f"particles: extinction (file key color) must be ≤ {MAX_EXTINCTION:g} 1/m")
         if np.any(self.background < 0) or np.any(self.background > 1):
             raise SandwarpError("particles: background must lie in [0, 1]")
         if m and float(np.abs(self.velocities).max()) > MAX_SPEED:
@@ -209,7 +215,7 @@ def save_particles(path: str | os.PathLike, particles: Particles) -> None:
         format=np.array(PARTICLES_FORMAT),
         positions=particles.positions.astype(np.float32), velocities=particles.velocities.astype(np.float32),
         volumes=particles.volumes.astype(np.float32), stroke=particles.stroke.astype(np.int32),
-        gaussian=particles.gaussian.astype(np.int32), color=particles.color.astype(np.float32),
+        gaussian=particles.gaussian.astype(np.int32), color=particles.extinction.astype(np.float32),
         domain=np.array(particles.domain.to_json()), material=np.array(particles.material.to_json()),
         background=particles.background.astype(np.float32), meta=np.array(json.dumps(particles.meta)),
     )
@@ -266,7 +272,8 @@ def load_particles(path: str | os.PathLike) -> Particles:
                       ("positions", "velocities", "volumes", "color") + (("background",) if "background" in z else ())}
     particles = Particles(
         positions=floats["positions"], velocities=floats["velocities"], volumes=floats["volumes"],
-        stroke=ints["stroke"].astype(np.int32), gaussian=ints["gaussian"].astype(np.int32), color=floats["color"],
+        stroke=ints["stroke"].astype(np.int32), gaussian=ints["gaussian"].astype(np.int32),
+        extinction=floats["color"],
         domain=domain, material=material, background=floats.get("background", np.ones(3, np.float32)),
         meta=meta if isinstance(meta, dict) else {},
     )

@@ -110,7 +110,7 @@ def release_times(strokes: Strokes, particles: Particles, pour_seconds: float, r
     windows = stroke_windows(strokes, pour_seconds, window)[particles.stroke]
     first = strokes.offsets[particles.stroke]
     k = (particles.gaussian - first).astype(np.float64)
-    lengths = strokes.lengths[particles.stroke].astype(np.float64)
+    lengths = strokes.counts[particles.stroke].astype(np.float64)
     along = (k + rng.random(particles.count)) / lengths
     return windows[:, 0] + (windows[:, 1] - windows[:, 0]) * along
 
@@ -137,7 +137,7 @@ def _waiting(particles: Particles, order: np.ndarray, pour_height: float, domain
     positions[:, 2] += pour_height
     return replace(particles, positions=positions, velocities=particles.velocities[order],
                    volumes=particles.volumes[order], stroke=particles.stroke[order],
-                   gaussian=particles.gaussian[order], color=particles.color[order], domain=domain)
+                   gaussian=particles.gaussian[order], extinction=particles.extinction[order], domain=domain)
 
 
 def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "cpu", budget: int | None = None,
@@ -189,7 +189,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     waiting = _waiting(lifted, order, pour_height, domain)
     solver = MPMSolver(waiting, config, device, active=0)
     sleep = sleep_speed(domain, lifted, config, pour_height)
-    view = TopView(waiting.color, lifted.domain.image_size, lifted.domain.world_per_pixel, waiting.background,
+    view = TopView(waiting.extinction, lifted.domain.image_size, lifted.domain.world_per_pixel, waiting.background,
                    device, footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel))
     resize = size is not None and frame_size != tuple(lifted.domain.image_size)
     poured = float(times[-1]) if times.size else 0.0

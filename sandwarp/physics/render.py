@@ -1,8 +1,9 @@
 """Rendering the sand: Beer–Lambert top-down view C = b·exp(−κD) and a shaded oblique view.
 
 D is the column of sand above a pixel (thickness in m, as if packed at rest density: the sum
-of particle volumes per pixel area) and κ the particles' extinction per metre (``color`` of
-particles.npz), so the optical depth is τ = Σ κ_p V_p / w² over the particles of a pixel.
+of particle volumes per pixel area) and κ the particles' extinction per metre
+(``Particles.extinction``, key ``color`` of particles.npz), so the optical depth is
+τ = Σ κ_p V_p / w² over the particles of a pixel.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import warp as wp
 from sandwarp.kernels import sand_render
 from sandwarp.physics.particles import Particles
 from sandwarp.warp_bridge import init_warp
+
+SATURATION = 1.0 / 512.0  # the top view's darkest colour, as a share of b: where the 2D render is black, half an 8-bit level
 
 
 def footprint_sigma(positions: np.ndarray, image_size: tuple[int, int], world_per_pixel: float) -> float:
@@ -103,7 +106,7 @@ def beer_lambert(optical_depth: np.ndarray, background) -> np.ndarray:
 
 def render_top(particles: Particles, device: str = "cpu", sigma: float | None = None) -> np.ndarray:
     """(H, W, 3) float32 top-down Beer–Lambert render of the particles on the light table."""
-    _, depth = column_maps(particles.positions, particles.volumes, particles.color, particles.domain.image_size,
+    _, depth = column_maps(particles.positions, particles.volumes, particles.extinction, particles.domain.image_size,
                            particles.domain.world_per_pixel, device, sigma)
     return beer_lambert(depth, particles.background)
 
@@ -143,7 +146,7 @@ def render_oblique(thickness: np.ndarray, top_rgb: np.ndarray, world_per_pixel: 
 def render_views(particles: Particles, device: str = "cpu", sigma: float | None = None):
     """(top-down (H, W, 3), oblique (H', W, 3)) renders of the particles (footprint σ px, default per set)."""
     dom = particles.domain
-    thickness, depth = column_maps(particles.positions, particles.volumes, particles.color, dom.image_size,
+    thickness, depth = column_maps(particles.positions, particles.volumes, particles.extinction, dom.image_size,
                                    dom.world_per_pixel, device, sigma)
     top = beer_lambert(depth, particles.background)
     return top, render_oblique(thickness, top, dom.world_per_pixel, device)

@@ -141,7 +141,7 @@ class EditSchedule(Control):
         self.wpp = particles.domain.world_per_pixel
         self.density = particles.material.density
         self.unit_volume = unit_volume
-        self.extinction = (tuple(float(v) for v in np.median(particles.color, axis=0)) if particles.count
+        self.extinction = (tuple(float(v) for v in np.median(particles.extinction, axis=0)) if particles.count
                            else DEFAULT_EXTINCTION)
         self._top = particles.domain.interior()[1][2]
         self._carry = [0.0] * len(actions)  # each pour's fraction of a particle not yet emitted

@@ -94,7 +94,7 @@ def simulate(particles: Particles, edits: list[Action] | None = None, seconds: f
         bar.update(round(min(t, seconds), 6) - bar.n)
 
     def render() -> np.ndarray:
-        _, depth = column_maps(solver.positions(), solver.volumes(), solver.color[: solver.n_active],
+        _, depth = column_maps(solver.positions(), solver.volumes(), solver.extinction[: solver.n_active],
                                dom.image_size, dom.world_per_pixel, device, sigma)
         return beer_lambert(depth, solver.background)
 

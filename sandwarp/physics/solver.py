@@ -18,9 +18,9 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels import mpm, sand_tools
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.memory import check_solver_memory
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.physics.state import SolverState
-from sandwarp.resources import available_memory, check_memory
 from sandwarp.warp_bridge import init_warp
 
 MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
@@ -45,36 +45,11 @@ class Contact:
     top: float = 1.0
     strength: float = 1.0
 
-
-def _free_memory(device: str) -> int:
-    """Bytes free on ``device`` (host RAM for the CPU)."""
-    if device == "cpu":
-        return available_memory()
-    return int(wp.get_device(device).free_memory)
-
-
-def solver_memory(domain: Domain, particles: int, config: SimConfig, device: str) -> tuple[int, int]:
-    """(device bytes, host bytes) a solver (and a ``simulate`` around it) of ``particles`` needs;
-    on the CPU both are host memory and the first is 0."""
-    grid = domain.n_nodes * config.node_bytes
-    if device == "cpu":
-        return 0, grid + particles * max(config.host_particle_bytes, config.particle_bytes)
-    return grid + particles * config.particle_bytes, particles * max(0, config.host_particle_bytes
-                                                                     - config.particle_bytes)
-
-
-def check_solver_memory(domain: Domain, particles: int, config: SimConfig, device: str,
-                        fix: str = "lift with a smaller --budget, or shorten the pours") -> None:
-    """Refuse a solver that would not fit the device's or the host's memory (before allocating it)."""
-    dev_need, host_need = solver_memory(domain, particles, config, device)
-    nx, ny, nz = domain.resolution
-    what = f"simulating {particles:,} particles on a {nx}x{ny}x{nz} grid"
-    if dev_need:
-        free = _free_memory(device)
-        if dev_need > 0.8 * free:
-            raise SandwarpError(f"{what} needs {dev_need / 2**30:.2f} GiB on {device}; only {free / 2**30:.2f} GiB "
-                                f"free there ({fix})")
-    check_memory(host_need, what, fix)
+    def params(self) -> sand_tools.ContactParams:
+        """Its ``kernels.sand_tools.ContactParams`` (an active slot)."""
+        out = sand_tools.ContactParams()
+        out.radius, out.top, out.strength, out.active = float(self.radius), float(self.top), float(self.strength), 1
+        return out
 
 
 class MPMSolver:
@@ -133,7 +108,7 @@ class MPMSolver:
         # host-side labels (never needed by a kernel)
         self.stroke = padded(particles.stroke.astype(np.int32), -1)
         self.gaussian = padded(particles.gaussian.astype(np.int32), -1)
-        self.color = padded(particles.color.astype(np.float32), 0.0)
+        self.extinction = padded(particles.extinction.astype(np.float32), 0.0)
         self.background = particles.background.astype(np.float32).copy()
         res = tuple(self.domain.resolution)
         self.grid_mv = wp.zeros(res, dtype=wp.vec3, device=dev)
@@ -148,8 +123,8 @@ class MPMSolver:
         self.bad = wp.zeros(1, dtype=wp.int32, device=dev)
         self.contact_center = wp.zeros(MAX_CONTACTS, dtype=wp.vec3, device=dev)
         self.contact_velocity = wp.zeros(MAX_CONTACTS, dtype=wp.vec3, device=dev)
-        self.contact_params = wp.zeros(MAX_CONTACTS, dtype=wp.vec4, device=dev)
-        self.freeze = wp.zeros(1, dtype=wp.vec3, device=dev)
+        self.contact_params = wp.zeros(MAX_CONTACTS, dtype=sand_tools.ContactParams, device=dev)
+        self.freeze = wp.zeros(1, dtype=sand_tools.FreezeParams, device=dev)
 
     # -- state the host controls ----------------------------------------------------------
 
@@ -179,21 +154,27 @@ class MPMSolver:
             raise SandwarpError(f"at most {MAX_CONTACTS} smears/pours may act at the same time")
         center = np.zeros((MAX_CONTACTS, 3), np.float32)
         vel = np.zeros((MAX_CONTACTS, 3), np.float32)
-        params = np.zeros((MAX_CONTACTS, 4), np.float32)
+        params = [sand_tools.ContactParams() for _ in range(MAX_CONTACTS)]  # all zero: unused slots
         for i, c in enumerate(contacts):
-            center[i], vel[i] = c.center, c.velocity
-            params[i] = (c.radius, c.top, c.strength, 1.0)
+            center[i], vel[i], params[i] = c.center, c.velocity, c.params()
         self.contact_center.assign(center)
         self.contact_velocity.assign(vel)
         self.contact_params.assign(params)
 
     def set_freeze(self, active: bool, safe_radius: float = 0.0, speed_threshold: float = 0.0) -> None:
-        """Freeze slow particles farther than ``safe_radius`` (m) from every contact (speed in m/s)."""
-        self.freeze.assign(np.array([[1.0 if active else 0.0, safe_radius, speed_threshold]], np.float32))
+        """Freeze slow particles farther than ``safe_radius`` (m) from every contact (speed in m/s).
+
+        Written into the device array ``freeze`` (as ``set_contacts`` writes ``contact_params``), so
+        a captured graph reads the new values at its next replay."""
+        freeze = sand_tools.FreezeParams()
+        freeze.active = int(bool(active))
+        freeze.safe_radius, freeze.speed_threshold = float(safe_radius), float(speed_threshold)
+        self.freeze.assign([freeze])
 
     def emit_pour(self, head0, head1, span: float, radius: float, speed0: float, count: int,
-                  particle_volume: float, color, seed: int) -> None:
-        """Append ``count`` poured particles (see ``kernels.sand_tools.emit_pour``; SI units)."""
+                  particle_volume: float, extinction, seed: int) -> None:
+        """Append ``count`` poured particles of ``extinction`` κ (3,) 1/m (see ``kernels.sand_tools.emit_pour``;
+        SI units)."""
         count = int(count)
         if count <= 0:
             return
@@ -207,7 +188,7 @@ class MPMSolver:
                           float(self.config.gravity), float(particle_volume), wp.vec3(*lo), wp.vec3(*hi)])
         self.stroke[start:start + count] = -1
         self.gaussian[start:start + count] = -1
-        self.color[start:start + count] = np.asarray(color, np.float32)
+        self.extinction[start:start + count] = np.asarray(extinction, np.float32)
         self._n_active = start + count
         self.n_active_dev.assign(np.array([self._n_active], dtype=np.int32))
         self._raise_speed(float(speed0) + self.config.gravity * float(span))
@@ -338,7 +319,7 @@ class MPMSolver:
         n = self._n_active
         return Particles(positions=self.positions().copy(), velocities=self.velocities().copy(),
                          volumes=self.volumes().copy(), stroke=self.stroke[:n].copy(),
-                         gaussian=self.gaussian[:n].copy(), color=self.color[:n].copy(), domain=self.domain,
+                         gaussian=self.gaussian[:n].copy(), extinction=self.extinction[:n].copy(), domain=self.domain,
                          material=self.material, background=self.background.copy(), meta=dict(meta or {}))
 
     # -- saving, restoring and growing the state --------------------------------------------
@@ -351,7 +332,7 @@ class MPMSolver:
                 self.contact_center, self.contact_velocity, self.contact_params, self.freeze)
 
     def _labels(self) -> tuple:
-        return self.stroke, self.gaussian, self.color
+        return self.stroke, self.gaussian, self.extinction
 
     def snapshot(self) -> SolverState:
         """A host copy of everything that decides the solver's future (``restore`` puts it back)."""
@@ -389,5 +370,5 @@ class MPMSolver:
 
         (self.x, self.v, self.vol, self.affine, self.deform, self.stress,
          self.vcorr) = map(grown, self._particle_arrays())
-        self.stroke, self.gaussian, self.color = map(grown, self._labels())
+        self.stroke, self.gaussian, self.extinction = map(grown, self._labels())
         self._graph = None  # a captured graph holds the old arrays

@@ -20,10 +20,12 @@ import math
 
 import numpy as np
 
+from sandwarp.colour import composite
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, parse_edits
 from sandwarp.physics.runner import Control
 from sandwarp.physics.particles import Domain, Particles
+from sandwarp.physics.render import SATURATION
 from sandwarp.strokes import WIPE, Strokes
 
 HALF_REMOVAL = math.sqrt(2.0 * math.log(2.0))  # G(q) = ½ at r = this · σ
@@ -88,14 +90,21 @@ class WipeRemoval(Control):
     """Wipes in the drawing process as a finger lifting the sand off the glass along its path.
 
     Kernel k of a wipe's K acts when the finger passes it, at start + (k+1)/K · duration of the
-    wipe's window.  It removes (volume set to 0) each particle at x with probability
-    min(1, w_k(x) / (D(x) − W(x))), w_k = α G(q_k(x)) the kernel's 2D density, D the deposits' 2D
-    density and W what the wipe kernels before it removed there; in expectation the sand left is
-    max(D − W_all, 0), the 2D model's S (``strokes.py``).
+    wipe's window.  The sand a pixel keeps is chosen so its top view keeps the 2D colour: the 2D
+    model is linear in the density, C(S) = max(b − c·S, 0), the render Beer–Lambert in the column,
+    C = b·exp(−τ) with τ ∝ the sand left, and the lift calibrated the particles' κ so that the
+    deposits' column shows C(D) (``lift.calibrated_extinction``).  So after the wipe kernels up to k
+    the column must keep the share τ(S_k)/τ(D) of its sand, τ(x) = mean over RGB of
+    −ln(max(C(x), ``render.SATURATION``·b)/b) and S_k = max(D − W_k, 0), W_k the 2D density of those
+    kernels (``strokes.py``).  Kernel k therefore removes (volume set to 0) each particle still
+    there at x with probability 1 − τ(S_k(x))/τ(S_{k−1}(x)): D is the deposits' 2D density at x and
+    w_k = α G(q_k(x)) the kernel's, S_k = max(S_{k−1} − w_k, 0).  Where the 2D sand stays black
+    (S_k beyond full density) the column keeps all its sand; where S_k = 0 it keeps none.
 
     Args:
         strokes: the strokes (image px); windows: (N, 2) (start, end) s of every wipe stroke.
-        deposit_density: (H, W) D at the strokes' size.
+        deposit_density: (H, W) D at the strokes' size (its colour model: ``strokes.background``,
+            ``strokes.absorption``).
         world_per_pixel: m per image px.
         seed: the removal draws.
     """
@@ -114,11 +123,19 @@ class WipeRemoval(Control):
         self.stroke = np.array([r[2] for r in rows], np.int64)
         self.strokes = strokes
         self.deposit = deposit_density.astype(np.float64)
+        self.background = strokes.background.astype(np.float64)
+        self.absorption = strokes.absorption.astype(np.float64)
         self.wpp = float(world_per_pixel)
         self.rng = np.random.default_rng(seed)
         self.done = 0
         self.wiped: np.ndarray | None = None  # (capacity,) W removed so far at each particle
         self.removed = 0
+
+    def optical_depth(self, density: np.ndarray) -> np.ndarray:
+        """(n,) τ of the 2D colour of (n,) densities: RGB mean of −ln(max(C, SATURATION·b)/b)."""
+        b = self.background
+        colour = composite(density, b, self.absorption).astype(np.float64)
+        return -np.log(np.maximum(colour, SATURATION * b) / b).mean(axis=-1)
 
     def stop_times(self, lo: float, hi: float) -> list[float]:
         a, b = np.searchsorted(self.times, [lo, hi], side="left")
@@ -147,8 +164,10 @@ class WipeRemoval(Control):
             u = c * dx[near] + sn * dy[near]
             v = -sn * dx[near] + c * dy[near]
             g = float(s.opacity[i]) * _profile((u / sx) ** 2 + (v / sy) ** 2)
-            left = d[near] - self.wiped[near]
-            take = self.rng.random(len(near)) < np.where(left > 1e-9, g / np.maximum(left, 1e-9), 1.0)
+            left = np.maximum(d[near] - self.wiped[near], 0.0)
+            before_tau = self.optical_depth(left)
+            keep = self.optical_depth(np.maximum(left - g, 0.0)) / np.maximum(before_tau, 1e-12)
+            take = self.rng.random(len(near)) >= np.where(before_tau > 0.0, keep, 0.0)
             gone = near[take & (vol[near] > 0)]
             vol[gone] = 0.0
             self.removed += len(gone)

@@ -1,4 +1,5 @@
-"""Semantic planning (METHOD §2): regions with layers, methods and a drawing order.
+"""Semantic planning (README, "Planning, order and the process video"): regions with layers,
+methods and a drawing order.
 
 ``make_plan(image)`` runs the classical planner and the reviewer (and SAM when asked);
 ``save_plan``/``load_plan`` read and write ``plan.json``; ``stroke_budget`` and

@@ -1,4 +1,5 @@
-"""The stroke classifier (METHOD §2): every fitted stroke gets a plan region and its layer.
+"""The stroke classifier (README, Planning, order and the process video): every fitted stroke
+gets a plan region and its layer.
 
 A stroke belongs to the region most of its kernel centres fall in (ties go to the region
 drawn later, the one on top).  A stroke with no centre in any mask (a plan that does not
@@ -46,7 +47,7 @@ def classify_strokes(strokes: Strokes, plan: Plan) -> tuple[np.ndarray, np.ndarr
     inside = (ix >= 0) & (ix < plan.width) & (iy >= 0) & (iy < plan.height)
     hits = np.zeros((strokes.n_kernels, len(regions)), np.int64)
     hits[inside] = masks[:, iy[inside], ix[inside]].T
-    votes = np.add.reduceat(hits, strokes.offsets[:-1].astype(np.int64), axis=0)
+    votes = strokes.per_stroke(hits)
     choice = np.argmax(votes, axis=1)
     placed = votes.max(axis=1) > 0
 

@@ -1,4 +1,5 @@
-"""The classical planner (METHOD §2): foreground/background, then a handful of semantic regions.
+"""The classical planner (README, "Planning, order and the process video"): foreground/background,
+then a handful of semantic regions.
 
 Offline stand-in for the paper's Director/Planner/Segmenter agents:
 

@@ -1,4 +1,5 @@
-"""The reviewer (METHOD §2): checks a plan and fixes what it can, writing a note for each fix.
+"""The reviewer (README, "Planning, order and the process video"): checks a plan and fixes what it
+can, writing a note for each fix.
 
 Checks, in this order:
 - overlaps: pixels claimed by several regions go to the region drawn last (it covers the others);

@@ -53,9 +53,9 @@ class FrameRenderer:
         self._thickness.zero_()
         self._depth.zero_()
         if n:
-            color = wp.array(np.ascontiguousarray(s.color[:n]), dtype=wp.vec3, device=dev)
+            extinction = wp.array(np.ascontiguousarray(s.extinction[:n]), dtype=wp.vec3, device=dev)
             wp.launch(sand_render.splat_columns, dim=n, device=dev,
-                      inputs=[s.x, s.vol, color, n, float(self.pixel), float(self.sigma), self._thickness,
+                      inputs=[s.x, s.vol, extinction, n, float(self.pixel), float(self.sigma), self._thickness,
                               self._depth])
         wp.launch(sand_render.beer_lambert, dim=self.view_size, device=dev,
                   inputs=[self._depth, self._background, self._rgb])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sandwarp.colour import composite
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
@@ -44,11 +45,11 @@ def sand_layer(image_size: tuple[int, int] = (128, 128), budget: int = 20_000, c
     dx = 2.0 * float(step.max())
     domain = Domain.around_canvas((h, w), wpp, dx, max(0.02, 6.0 * thickness))
     b = LIGHT_TABLE.astype(np.float64)
-    tau = -np.log(np.maximum(b - ABSORPTION * darkness, b / 512.0) / b)
+    tau = -np.log(np.maximum(composite(np.float64(darkness), b, ABSORPTION).astype(np.float64), b / 512.0) / b)
     particles = Particles(
         positions=x.astype(np.float32), velocities=np.zeros((m, 3), np.float32), volumes=np.full(m, cell, np.float32),
         stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
-        color=np.tile((tau / thickness).astype(np.float32), (m, 1)), domain=domain,
+        extinction=np.tile((tau / thickness).astype(np.float32), (m, 1)), domain=domain,
         material=material or SandMaterial(), background=LIGHT_TABLE.copy(),
         meta={"source": "studio sand layer", "thickness_m": thickness, "particle_spacing_m": float(step.max()),
               "seed": seed})

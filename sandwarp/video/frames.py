@@ -22,6 +22,7 @@ import torch
 
 from sandwarp.errors import SandwarpError
 from sandwarp.splat import CUTOFF_SIGMA, TILE, PairCapacity, composite, splat_density
+from sandwarp.stroke_geometry import concat_ranges
 from sandwarp.strokes import DEPOSIT, Strokes
 from sandwarp.video.schedule import check_schedule, progress_at
 
@@ -48,7 +49,7 @@ class _KernelSet:
         self.scale = width / strokes.width
         self.height, self.width = height, width
         self.device = torch.device(device)
-        kstroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
+        kstroke = strokes.point_stroke
         self.means_host = strokes.means.astype(np.float64) * self.scale
         kscales = strokes.scales[kstroke].astype(np.float64) * self.scale
         self.radius_host = CUTOFF_SIGMA * kscales.max(axis=1, initial=0.0) + 1.0
@@ -86,13 +87,8 @@ class _KernelSet:
 
 def _new_kernels(offsets: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """Global indices of kernels [offsets[i] + before[i], offsets[i] + after[i]) over all strokes i."""
-    count = after - before
-    grow = np.flatnonzero(count > 0)
-    if len(grow) == 0:
-        return np.zeros(0, np.int64)
-    c = count[grow]
-    base = np.repeat(offsets[grow] + before[grow] - np.concatenate([[0], np.cumsum(c)[:-1]]), c)
-    return base + np.arange(c.sum())
+    grow = np.flatnonzero(after > before)
+    return concat_ranges(offsets[grow] + before[grow], after[grow] - before[grow])
 
 
 def _draw_markers(rgb: torch.Tensor, points: np.ndarray, radius: float) -> None:
@@ -137,9 +133,9 @@ class _ProcessCanvas:
     def __init__(self, strokes: Strokes, schedule: np.ndarray, height: int, width: int, device: str):
         self.kernels = _KernelSet(strokes, height, width, device)
         self.schedule = schedule
-        self.lengths = strokes.lengths.astype(np.int64)
+        self.lengths = strokes.counts.astype(np.int64)
         self.offsets = strokes.offsets[:-1].astype(np.int64)
-        self.kernel_wipes = np.repeat(strokes.kind != DEPOSIT, self.lengths)
+        self.kernel_wipes = (strokes.kind != DEPOSIT)[strokes.point_stroke]
         dev = self.kernels.device
         self.background = torch.as_tensor(strokes.background, dtype=torch.float32, device=dev)
         self.absorption = torch.as_tensor(strokes.absorption, dtype=torch.float32, device=dev)

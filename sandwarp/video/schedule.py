@@ -14,18 +14,8 @@ from sandwarp.strokes import Strokes
 
 
 def stroke_lengths(strokes: Strokes) -> np.ndarray:
-    """(N,) drawing length of every stroke, px: its polyline length plus its breadth 2√(σ_x σ_y).
-
-    (K − 1) kernels' spacing is the curve; the breadth keeps one-kernel dots from taking no time.
-    """
-    if strokes.n_strokes == 0:
-        return np.zeros(0)
-    step = np.linalg.norm(np.diff(strokes.means.astype(np.float64), axis=0), axis=1)
-    point_stroke = np.repeat(np.arange(strokes.n_strokes), strokes.lengths)
-    same = point_stroke[:-1] == point_stroke[1:]
-    polyline = np.bincount(point_stroke[:-1][same], step[same], minlength=strokes.n_strokes)
-    s = np.maximum(strokes.scales.astype(np.float64), 0)
-    return polyline + 2.0 * np.sqrt(s[:, 0] * s[:, 1])
+    """(N,) drawing length of every stroke, px (``StrokeGeometry.path_lengths``)."""
+    return strokes.path_lengths
 
 
 def check_order(strokes: Strokes) -> np.ndarray:
@@ -39,7 +29,8 @@ def check_order(strokes: Strokes) -> np.ndarray:
 
 
 def schedule_from_order(strokes: Strokes, hold: float = 0.0, region_pause: float = 0.0) -> np.ndarray:
-    """One stroke after another in drawing order, each taking time ∝ its ``stroke_lengths``.
+    """One stroke after another in drawing order, each taking time ∝ its drawing length
+    (``path_lengths``: its polyline plus its breadth).
 
     Args:
         hold: share of the time [1 − hold, 1] the finished picture is held at the end.
@@ -60,7 +51,7 @@ def schedule_from_order(strokes: Strokes, hold: float = 0.0, region_pause: float
     if n == 0:
         return out
     seq = np.argsort(order)
-    length = stroke_lengths(strokes)[seq]
+    length = strokes.path_lengths[seq]
     group = np.stack([strokes.region[seq], strokes.layer[seq]], axis=1)
     moves = np.zeros(n)
     moves[1:] = np.any(group[1:] != group[:-1], axis=1)
