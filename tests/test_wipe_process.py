@@ -114,3 +114,45 @@ def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
         save_particles(os.path.join(d, "p.npz"), particles)
         again = lifted_wipes(load_particles(os.path.join(d, "p.npz")))
     assert [a.start for a in again] == starts
+
+
+def test_wipe_removal_keeps_the_optical_depth_of_the_2d_colour(device):
+    """Particles under one wipe kernel on uniform deposits D keep, in expectation, the share
+    τ(max(D − w, 0)) / τ(D) of the column (τ the RGB mean of −ln(C/b)), so the top view keeps the
+    2D colour; where the wipe takes more than D they all go, where D stays black none does."""
+    import warp as wp
+
+    from sandwarp.physics.render import SATURATION
+    from sandwarp.physics.wipes import WipeRemoval
+
+    class Solver:  # the arrays ``WipeRemoval.apply`` reads from a solver
+        def __init__(self, positions):
+            self.device, self.capacity = device, len(positions)
+            self.x = wp.array(positions.astype(np.float32), dtype=wp.vec3, device=device)
+            self.vol = wp.ones(len(positions), dtype=float, device=device)
+            self.n_active_dev = wp.array([len(positions)], dtype=wp.int32, device=device)
+
+    b, c = np.array([1.0, 0.9, 0.8]), np.array([0.8, 0.8, 0.7])
+    offsets = np.array([0, 1], np.int32)
+    wipe = Strokes(height=8, width=8, background=b.astype(np.float32), absorption=c.astype(np.float32),
+                   offsets=offsets, means=np.array([[4.0, 4.0]], np.float32), angles=np.zeros(1, np.float32),
+                   scales=np.array([[40.0, 40.0]], np.float32), opacity=np.array([0.5], np.float32),
+                   region=np.full(1, -1, np.int32), layer=np.zeros(1, np.int32), order=np.zeros(1, np.int32),
+                   kind=np.ones(1, np.int8))
+    rng = np.random.default_rng(0)
+    n = 40_000
+    positions = np.concatenate([rng.uniform(3.9, 4.1, (n, 2)), np.zeros((n, 1))], axis=1) * 1e-3  # 1 mm a px
+    g = 0.5 * (np.exp(-0.5 * 0.0) - np.exp(-4.5)) / (1 - np.exp(-4.5))  # the kernel's density at its centre
+
+    def tau(density):
+        colour = np.maximum(np.maximum(b - c * density, 0.0), SATURATION * b)
+        return float(np.mean(-np.log(colour / b)))
+
+    for d, expected in ((0.8, tau(0.8 - g) / tau(0.8)), (0.3, 0.0), (3.0, 1.0)):
+        solver = Solver(positions)
+        removal = WipeRemoval(wipe, np.array([[0.0, 1.0]]), np.full((8, 8), d, np.float32), 1e-3, seed=1)
+        assert removal.stop_times(0.0, 2.0) == [1.0]
+        removal.apply(solver, 0.0, 1.0, 0)
+        kept = float(np.mean(solver.vol.numpy() > 0))
+        assert abs(kept - expected) < 0.01, (d, kept, expected)
+        assert removal.removed == n - int(np.sum(solver.vol.numpy() > 0))

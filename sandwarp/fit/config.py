@@ -121,7 +121,9 @@ class FitConfig:
         wipe_max_fraction: the automatic budget's cap, as a fraction of ``strokes``.
         wipe_mark_radius: a light mark is lighter than the densest sand within this many σ0 (the
             initial kernels' σ) of it: the closing radius of the mark depth.
-        wipe_mark_depth: …by at least this fraction of the darkest sand's density.
+        wipe_mark_depth: …by at least this fraction of the darkest sand's density. A shallower light
+            mark is left to the deposits, which draw it by laying less sand there: a wipe costs a
+            deposit stroke, and pays for it only where the sand must be taken away almost to the glass.
         additive: True = ablation SR: additive light on a dark canvas instead of absorption.
         topology: see TopologyConfig.
         checkpoint_every: iterations between checkpoints.
@@ -167,7 +169,7 @@ class FitConfig:
     wipes: int | None = None
     wipe_max_fraction: float = 0.4
     wipe_mark_radius: float = 3.0
-    wipe_mark_depth: float = 0.25
+    wipe_mark_depth: float = 0.4
     topology: TopologyConfig = field(default_factory=TopologyConfig)
     checkpoint_every: int = 500
     cuda_graph: bool = False

@@ -19,14 +19,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import warp as wp
 
-from sandwarp.colour import composite
-from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
+from sandwarp.errors import SandwarpError
+from sandwarp.kernels import wipe as wipe_kernels
 from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, parse_edits
 from sandwarp.physics.runner import Control
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.physics.render import SATURATION
 from sandwarp.strokes import WIPE, Strokes
+from sandwarp.warp_bridge import init_warp
 
 HALF_REMOVAL = math.sqrt(2.0 * math.log(2.0))  # G(q) = ½ at r = this · σ
 MIN_RADIUS_CELLS = 1.0
@@ -79,18 +81,12 @@ def lifted_wipes(particles: Particles) -> list[Action]:
     return parse_edits(data, particles.domain.image_size) if data is not None else []
 
 
-def _profile(q: np.ndarray) -> np.ndarray:
-    """The splat's compact-support Gaussian G(q) (``kernels.splat.taper``), numpy."""
-    cut = float(SPLAT_CUTOFF_Q)
-    floor = math.exp(-0.5 * cut)
-    return np.where(q < cut, (np.exp(-0.5 * np.minimum(q, cut)) - floor) / (1.0 - floor), 0.0)
-
-
 class WipeRemoval(Control):
     """Wipes in the drawing process as a finger lifting the sand off the glass along its path.
 
     Kernel k of a wipe's K acts when the finger passes it, at start + (k+1)/K · duration of the
-    wipe's window.  The sand a pixel keeps is chosen so its top view keeps the 2D colour: the 2D
+    wipe's window, in one launch of ``kernels.wipe.remove_under_wipes`` per stop on the solver's
+    device (the particle volumes never leave it).  The sand a pixel keeps is chosen so its top view keeps the 2D colour: the 2D
     model is linear in the density, C(S) = max(b − c·S, 0), the render Beer–Lambert in the column,
     C = b·exp(−τ) with τ ∝ the sand left, and the lift calibrated the particles' κ so that the
     deposits' column shows C(D) (``lift.calibrated_extinction``).  So after the wipe kernels up to k
@@ -115,72 +111,67 @@ class WipeRemoval(Control):
         for i in np.flatnonzero(strokes.kind == WIPE):
             a, b = strokes.offsets[i], strokes.offsets[i + 1]
             start, end = windows[i]
-            for k in range(a, b):
-                rows.append((start + (k - a + 1) / (b - a) * (end - start), k, i))
+            rows += [(start + (k - a + 1) / (b - a) * (end - start), k, i) for k in range(a, b)]
         rows.sort()
         self.times = np.array([r[0] for r in rows])
-        self.kernel = np.array([r[1] for r in rows], np.int64)
-        self.stroke = np.array([r[2] for r in rows], np.int64)
-        self.strokes = strokes
-        self.deposit = deposit_density.astype(np.float64)
-        self.background = strokes.background.astype(np.float64)
-        self.absorption = strokes.absorption.astype(np.float64)
+        kernel = np.array([r[1] for r in rows], np.int64)
+        stroke = np.array([r[2] for r in rows], np.int64)
+        self.tables = {"means": strokes.means[kernel].reshape(-1, 2), "angles": strokes.angles[kernel],
+                       "scales": strokes.scales[stroke].reshape(-1, 2), "opacity": strokes.opacity[stroke]}
+        self.deposit = np.ascontiguousarray(deposit_density, dtype=np.float32)
+        init_warp()
+        self.colour = wipe_kernels.ColourModel()
+        self.colour.background = wp.vec3(*(float(v) for v in strokes.background))
+        self.colour.absorption = wp.vec3(*(float(v) for v in strokes.absorption))
+        self.colour.saturation = float(SATURATION)
         self.wpp = float(world_per_pixel)
-        self.rng = np.random.default_rng(seed)
+        self.seed = int(seed)
         self.done = 0
-        self.wiped: np.ndarray | None = None  # (capacity,) W removed so far at each particle
-        self.removed = 0
-
-    def optical_depth(self, density: np.ndarray) -> np.ndarray:
-        """(n,) τ of the 2D colour of (n,) densities: RGB mean of −ln(max(C, SATURATION·b)/b)."""
-        b = self.background
-        colour = composite(density, b, self.absorption).astype(np.float64)
-        return -np.log(np.maximum(colour, SATURATION * b) / b).mean(axis=-1)
+        self.device_arrays: dict | None = None  # made on the solver's device at the first stop
 
     def stop_times(self, lo: float, hi: float) -> list[float]:
         a, b = np.searchsorted(self.times, [lo, hi], side="left")
         return self.times[a:b + 1].tolist()
 
+    def _arrays(self, solver) -> dict:
+        if self.device_arrays is None:
+            dev = solver.device
+            types = {"means": wp.vec2, "angles": float, "scales": wp.vec2, "opacity": float}
+            self.device_arrays = {k: wp.array(np.ascontiguousarray(v, np.float32), dtype=types[k], device=dev)
+                                  for k, v in self.tables.items()}
+            self.device_arrays["deposit"] = wp.array(self.deposit, dtype=float, device=dev)
+            self.device_arrays["wiped"] = wp.zeros(solver.capacity, dtype=float, device=dev)
+            self.device_arrays["removed"] = wp.zeros(1, dtype=wp.int32, device=dev)
+        return self.device_arrays
+
     def apply(self, solver, t0: float, t1: float, seed: int) -> None:
         end = int(np.searchsorted(self.times, t1 + 1e-12, side="right"))
         if end <= self.done:
             return
-        if self.wiped is None:
-            self.wiped = np.zeros(solver.capacity)
-        xy = solver.positions()[:, :2].astype(np.float64) / self.wpp
-        vol = solver.vol.numpy()
-        h, w = self.deposit.shape
-        d = self.deposit[np.clip(xy[:, 1].astype(np.int64), 0, h - 1), np.clip(xy[:, 0].astype(np.int64), 0, w - 1)]
-        s = self.strokes
-        before = self.removed
-        for j in range(self.done, end):
-            k, i = self.kernel[j], self.stroke[j]
-            sx, sy = (float(v) for v in s.scales[i])
-            c, sn = math.cos(float(s.angles[k])), math.sin(float(s.angles[k]))
-            dx, dy = xy[:, 0] - s.means[k, 0], xy[:, 1] - s.means[k, 1]
-            near = np.flatnonzero(dx * dx + dy * dy < float(SPLAT_CUTOFF_Q) * max(sx, sy) ** 2)
-            if not len(near):
-                continue
-            u = c * dx[near] + sn * dy[near]
-            v = -sn * dx[near] + c * dy[near]
-            g = float(s.opacity[i]) * _profile((u / sx) ** 2 + (v / sy) ** 2)
-            left = np.maximum(d[near] - self.wiped[near], 0.0)
-            before_tau = self.optical_depth(left)
-            keep = self.optical_depth(np.maximum(left - g, 0.0)) / np.maximum(before_tau, 1e-12)
-            take = self.rng.random(len(near)) >= np.where(before_tau > 0.0, keep, 0.0)
-            gone = near[take & (vol[near] > 0)]
-            vol[gone] = 0.0
-            self.removed += len(gone)
-            self.wiped[near] += g
-        if self.removed > before:  # the volumes go back to the device only when sand was lifted
-            solver.vol.assign(vol)
+        a = self._arrays(solver)
+        wp.launch(wipe_kernels.remove_under_wipes, dim=solver.capacity, device=solver.device,
+                  inputs=[solver.x, solver.vol, solver.n_active_dev, a["deposit"], a["wiped"], a["means"], a["angles"],
+                          a["scales"], a["opacity"], self.done, end, self.wpp, self.colour,
+                          self.seed * 1_000_003 + self.done, a["removed"]])
         self.done = end
 
+    @property
+    def removed(self) -> int:
+        """Particles lifted off so far (a device read)."""
+        return 0 if self.device_arrays is None else int(self.device_arrays["removed"].numpy()[0])
+
     def state(self) -> object:
-        return (self.done, None if self.wiped is None else self.wiped.copy(), self.rng.bit_generator.state,
-                self.removed)
+        if self.device_arrays is None:
+            return (self.done, None, 0)
+        return (self.done, self.device_arrays["wiped"].numpy().copy(), self.removed)
 
     def set_state(self, state: object) -> None:
-        self.done, wiped, rng_state, self.removed = state
-        self.wiped = None if wiped is None else wiped.copy()
-        self.rng.bit_generator.state = rng_state
+        self.done, wiped, removed = state
+        if self.device_arrays is not None:
+            if wiped is None:
+                self.device_arrays["wiped"].zero_()
+            else:
+                self.device_arrays["wiped"].assign(wiped)
+            self.device_arrays["removed"].assign(np.array([removed], np.int32))
+        elif wiped is not None:
+            raise SandwarpError("wipe removal: a state with wiped sand needs the solver it came from")
