@@ -71,7 +71,7 @@ class TopView:
     Args:
         extinction: (M, 3) κ of the slots, 1/m.
         image_size: (H, W) px of the frames.
-        world_per_pixel: m a pixel.
+        world_per_pixel: m a frame pixel.
         background: (3,) light-table colour b.
         device: where the particle arrays live.
         sigma: footprint σ px (``footprint_sigma``; fix it for a whole video).
@@ -87,6 +87,18 @@ class TopView:
         self.thickness = wp.empty((h, w), dtype=float, device=device)
         self.depth = wp.empty((h, w), dtype=wp.vec3, device=device)
         self.rgb = wp.empty((h, w), dtype=wp.vec3, device=device)
+
+    def set_extinction(self, extinction: np.ndarray) -> None:
+        """Upload a new (M, 3) κ of the slots (1/m), e.g. after sand was poured into new ones."""
+        extinction = np.ascontiguousarray(extinction, np.float32).reshape(-1, 3)
+        if extinction.shape[0] != self.extinction.shape[0]:
+            self.extinction = wp.array(extinction, dtype=wp.vec3, device=self.device)
+        else:
+            self.extinction.assign(extinction)
+
+    def thickness_map(self) -> np.ndarray:
+        """(H, W) float32 column thickness (m) of the last ``render``."""
+        return self.thickness.numpy().copy()
 
     def render(self, x: wp.array, volume: wp.array, n: int) -> np.ndarray:
         """(H, W, 3) float32 frame of the first ``n`` slots of device arrays x (vec3, m) and volume (m³)."""

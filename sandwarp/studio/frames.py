@@ -14,18 +14,17 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import warp as wp
 
 from sandwarp.images import to_uint8
-from sandwarp.kernels import sand_render
-from sandwarp.physics.render import render_oblique
+from sandwarp.physics.render import TopView, render_oblique
 from sandwarp.physics.solver import MPMSolver
 
 VIEWS = ("top", "oblique")
 
 
 class FrameRenderer:
-    """Renders a solver's active particles at ``view_size`` (h, w) px.
+    """Renders a solver's active particles at ``view_size`` (h, w) px: a ``physics.render.TopView``
+    over the solver's own arrays, at view pixels of ``world_per_pixel · W / w`` m.
 
     Args:
         solver: the running solver (its arrays are read in place).
@@ -40,28 +39,16 @@ class FrameRenderer:
         self.view_size = (int(h), int(w))
         self.pixel = dom.world_per_pixel * dom.image_size[1] / w  # m per view pixel
         self.sigma = max(0.45, sigma * w / dom.image_size[1])
-        dev = solver.device
-        self._thickness = wp.zeros((h, w), dtype=float, device=dev)
-        self._depth = wp.zeros((h, w), dtype=wp.vec3, device=dev)
-        self._rgb = wp.zeros((h, w), dtype=wp.vec3, device=dev)
-        self._background = wp.vec3(*[float(c) for c in solver.background])
+        self.view = TopView(solver.extinction, self.view_size, self.pixel, solver.background, solver.device,
+                            self.sigma)
 
     def render(self, view: str = "top") -> np.ndarray:
         """(h, w, 3) float32 top-down colour, or (h', w, 3) oblique view, in [0, 1]."""
-        s, dev = self.solver, self.solver.device
-        n = s.n_active
-        self._thickness.zero_()
-        self._depth.zero_()
-        if n:
-            extinction = wp.array(np.ascontiguousarray(s.extinction[:n]), dtype=wp.vec3, device=dev)
-            wp.launch(sand_render.splat_columns, dim=n, device=dev,
-                      inputs=[s.x, s.vol, extinction, n, float(self.pixel), float(self.sigma), self._thickness,
-                              self._depth])
-        wp.launch(sand_render.beer_lambert, dim=self.view_size, device=dev,
-                  inputs=[self._depth, self._background, self._rgb])
-        top = self._rgb.numpy()
+        s = self.solver
+        self.view.set_extinction(s.extinction)  # poured sand fills new slots
+        top = self.view.render(s.x, s.vol, s.n_active)
         if view == "oblique":
-            return render_oblique(self._thickness.numpy(), top, self.pixel, dev)
+            return render_oblique(self.view.thickness_map(), top, self.pixel, s.device)
         return top
 
 
