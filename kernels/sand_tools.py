@@ -112,6 +112,7 @@ def emit_pour(
     speed0: float,
     gravity: float,
     particle_volume: float,
+    looseness: float,
     lo: wp.vec3,
     hi: wp.vec3,
 ):
@@ -122,7 +123,11 @@ def emit_pour(
     from a random point of a disc of ``radius`` (m), falling at ``speed0`` (m/s); it is placed
     where it is now, after falling for the time since it left (``gravity`` m/s², downward), so a
     stream forms rather than a slab.  Positions are clamped to [lo, hi] (the solver's interior).
-    Rest state: C = 0, F = I, τ = 0, no volume correction.
+    Rest state: C = 0, F = I, τ = 0, and the stream's looseness as volume correction: ``looseness``
+    is ln(the volume the stream gives a particle at the head / its rest volume), and a particle
+    that has fallen for ``age`` s is stretched further by the stream's speed-up (continuity), so
+    v_c = max(looseness + ln((speed0 + g·age) / speed0), 0): poured sand carries no pressure until
+    it has packed back to its rest volume on the heap.
     """
     tid = wp.tid()
     p = start + tid
@@ -139,5 +144,5 @@ def emit_pour(
     affine[p] = wp.mat33(0.0)
     deform[p] = wp.identity(3, dtype=float)
     stress[p] = wp.mat33(0.0)
-    volume_correction[p] = 0.0
+    volume_correction[p] = wp.max(looseness + wp.log((speed0 + gravity * age) / speed0), 0.0)
     volume[p] = particle_volume

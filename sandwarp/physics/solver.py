@@ -9,6 +9,8 @@ ends exactly at t (the remaining steps of a batch are no-ops).
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,14 +180,18 @@ class MPMSolver:
         count = int(count)
         if count <= 0:
             return
+        if not (speed0 > 0 and radius > 0 and span > 0 and particle_volume > 0):
+            raise SandwarpError("solver: a pour needs a positive speed, radius, time span and particle volume")
         start = self._n_active
         if start + count > self.capacity:
             raise SandwarpError(f"solver: pour needs {start + count} particles, capacity is {self.capacity}")
         lo, hi = self.domain.interior()
+        # the volume the stream through the head's disc gives each particle, over its rest volume
+        looseness = math.log(max(math.pi * radius**2 * speed0 * span / (count * particle_volume), 1e-30))
         wp.launch(sand_tools.emit_pour, dim=count, device=self.device,
                   inputs=[self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.vol, start,
                           int(seed), wp.vec3(*head0), wp.vec3(*head1), float(span), float(radius), float(speed0),
-                          float(self.config.gravity), float(particle_volume), wp.vec3(*lo), wp.vec3(*hi)])
+                          float(self.config.gravity), float(particle_volume), looseness, wp.vec3(*lo), wp.vec3(*hi)])
         self.stroke[start:start + count] = -1
         self.gaussian[start:start + count] = -1
         self.extinction[start:start + count] = np.asarray(extinction, np.float32)
