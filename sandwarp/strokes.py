@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from sandwarp.atomic import atomic_path
+from sandwarp.colour import ABSORPTION
 from sandwarp.errors import SandwarpError
 from sandwarp.safe_npz import NpzArrays, int32_range
-from sandwarp.stroke_geometry import DEPOSIT, WIPE, StrokeGeometry
+from sandwarp.stroke_geometry import DEPOSIT, WIPE, StrokeGeometry, offsets_from_counts
 
 STROKES_FORMAT = "sandwarp.strokes/2"
 READ_FORMATS = ("sandwarp.strokes/1", STROKES_FORMAT)  # version 1: no kind, all deposits
@@ -78,6 +79,49 @@ class Strokes(StrokeGeometry):
 
     # per-stroke arrays (``select``, ``concat``); a selection's ``order`` keeps the ranks it had
     STROKE_FIELDS = ("scales", "opacity", "region", "layer", "order", "kind")
+
+    @classmethod
+    def from_curves(cls, curves, scales, opacity, height: int, width: int, *, angles=None, kind=None,
+                    region=None, layer=None, order=None, background=None, absorption=None,
+                    meta: dict | None = None) -> "Strokes":
+        """N strokes on a ``height`` × ``width`` px image from their kernel centres (not validated).
+
+        Args:
+            curves: the N strokes' kernel centres (x, y), px: a sequence of (K_i, 2) arrays, K_i ≥ 1,
+                or one (N, K, 2) array of N strokes of K points; stroke i's points come i-th.
+            scales: (N, 2) per-stroke σ (x, y), px, or one (2,) σ for every stroke.
+            opacity: (N,) per-stroke α in [0, 1], or one α for every stroke.
+            angles: (P,) per-kernel angles, rad, or one for every kernel (default 0).
+            kind: (N,) 0 deposit / 1 wipe, or one for every stroke (default: all deposits).
+            region, layer: (N,) or one for every stroke (defaults −1 = no region, and 0).
+            order: (N,) drawing ranks (default ``arange(N)``, the strokes as given).
+            background, absorption: (3,) colours b and c (defaults white ``ones(3)`` and
+                ``sandwarp.colour.ABSORPTION``).
+            meta: free JSON-able dict (default empty).
+
+        Every array is a new one, float32 (colours, means, angles, scales, opacity), int32
+        (offsets, region, layer, order) or int8 (kind).
+        """
+        if isinstance(curves, np.ndarray) and curves.ndim == 3:
+            counts = np.full(curves.shape[0], curves.shape[1])
+            means = curves.reshape(-1, 2).astype(np.float32)
+        else:
+            points = [np.asarray(c, np.float32).reshape(-1, 2) for c in curves]
+            counts = np.array([len(c) for c in points], np.int64)
+            means = np.concatenate(points) if points else np.zeros((0, 2), np.float32)
+        n, p = len(counts), len(means)
+
+        def full(values, shape, dtype, default=None):
+            values = default if values is None else values
+            return np.broadcast_to(np.asarray(values, dtype), shape).copy()
+
+        return cls(height=int(height), width=int(width), background=full(background, (3,), np.float32, 1.0),
+                   absorption=full(absorption, (3,), np.float32, ABSORPTION),
+                   offsets=offsets_from_counts(counts), means=means, angles=full(angles, (p,), np.float32, 0.0),
+                   scales=full(scales, (n, 2), np.float32), opacity=full(opacity, (n,), np.float32),
+                   region=full(region, (n,), np.int32, -1), layer=full(layer, (n,), np.int32, 0),
+                   order=full(order, (n,), np.int32, np.arange(n)), meta={} if meta is None else meta,
+                   kind=full(kind, (n,), np.int8, 0))
 
     def with_order(self, order: np.ndarray) -> "Strokes":
         return replace(self, order=np.asarray(order, dtype=np.int32))

@@ -17,13 +17,8 @@ def make_strokes(n=120, k=4, seed=0):
     rng = np.random.default_rng(seed)
     centre = rng.random((n, 1, 2)) * [W, H]
     direction = rng.normal(0, 1, (n, 1, 2))
-    means = (centre + direction * np.arange(k)[None, :, None] * 1.5).reshape(-1, 2)
-    return Strokes(height=H, width=W, background=np.ones(3, np.float32),
-                   absorption=np.full(3, 0.6, np.float32),
-                   offsets=(np.arange(n + 1) * k).astype(np.int32), means=means.astype(np.float32),
-                   angles=np.zeros(n * k, np.float32), scales=(rng.random((n, 2)) * 4 + 0.5).astype(np.float32),
-                   opacity=np.full(n, 0.4, np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32))
+    curves = centre + direction * np.arange(k)[None, :, None] * 1.5  # (n, k, 2)
+    return Strokes.from_curves(curves, rng.random((n, 2)) * 4 + 0.5, 0.4, H, W, absorption=np.full(3, 0.6))
 
 
 def overlaps(s, i, j):

@@ -72,11 +72,8 @@ def test_bad_images_are_refused(tmp_path):
 
 
 def tiny_strokes():
-    return Strokes(height=20, width=30, background=np.ones(3, np.float32), absorption=np.ones(3, np.float32),
-                   offsets=np.array([0, 2, 3], np.int32), means=np.array([[1, 2], [3, 4], [5, 6]], np.float32),
-                   angles=np.zeros(3, np.float32), scales=np.ones((2, 2), np.float32),
-                   opacity=np.array([0.5, 0.2], np.float32), region=np.array([-1, 0], np.int32),
-                   layer=np.array([0, 1], np.int32), order=np.array([1, 0], np.int32), meta={"a": 1})
+    return Strokes.from_curves([[[1, 2], [3, 4]], [[5, 6]]], (1.0, 1.0), [0.5, 0.2], 20, 30, absorption=np.ones(3),
+                               region=[-1, 0], layer=[0, 1], order=[1, 0], meta={"a": 1})
 
 
 def test_strokes_round_trip(tmp_path):
@@ -116,10 +113,8 @@ def test_coherence_of_strokes_and_of_grouped_one_point_strokes():
     s.scales[:] = 2.0
     assert coherent_fraction(s) == 1.0
     # the same three points as one-point strokes grouped into one curve
-    single = Strokes(height=20, width=30, background=s.background, absorption=s.absorption,
-                     offsets=np.arange(4, dtype=np.int32), means=s.means, angles=s.angles,
-                     scales=np.full((3, 2), 2.0, np.float32), opacity=np.full(3, 0.5, np.float32),
-                     region=np.full(3, -1, np.int32), layer=np.zeros(3, np.int32), order=np.arange(3, dtype=np.int32))
+    single = Strokes.from_curves(s.means[:, None], (2.0, 2.0), 0.5, 20, 30, angles=s.angles,
+                                 background=s.background, absorption=s.absorption)
     assert coherent_fraction(single, groups=np.array([0, 0, 0])) == 1.0
     single.scales[:] = 1.0
     assert coherent_fraction(single, groups=np.array([0, 0, 0])) == 0.0

@@ -25,12 +25,8 @@ def make_strokes(h=64, w=96, n=12, k=8, seed=0, alpha=(0.1, 0.5), size=(2.0, 5.0
         pts = np.clip(p0 + np.arange(k)[:, None] * 2.5 * d, margin, [w - margin, h - margin])
         means.append(pts)
         angles.append(np.full(k, math.atan2(d[1], d[0])))
-    return Strokes(height=h, width=w, background=np.ones(3, np.float32),
-                   absorption=np.array([0.8, 0.85, 0.9], np.float32), offsets=(np.arange(n + 1) * k).astype(np.int32),
-                   means=np.concatenate(means).astype(np.float32), angles=np.concatenate(angles).astype(np.float32),
-                   scales=rng.uniform(*size, (n, 2)).astype(np.float32),
-                   opacity=rng.uniform(*alpha, n).astype(np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32))
+    return Strokes.from_curves(means, rng.uniform(*size, (n, 2)), rng.uniform(*alpha, n), h, w,
+                               angles=np.concatenate(angles), absorption=[0.8, 0.85, 0.9])
 
 
 def psnr(a, b):
@@ -75,11 +71,7 @@ def test_mass_and_counts_follow_density_and_area():
 
 def test_particles_follow_each_kernels_shape():
     s, angle = (6.0, 2.0), 0.6
-    strokes = Strokes(height=64, width=64, background=np.ones(3, np.float32), absorption=np.full(3, 0.8, np.float32),
-                      offsets=np.array([0, 1], np.int32), means=np.array([[32.0, 30.0]], np.float32),
-                      angles=np.array([angle], np.float32), scales=np.array([s], np.float32),
-                      opacity=np.array([0.6], np.float32), region=np.array([-1], np.int32),
-                      layer=np.array([0], np.int32), order=np.array([0], np.int32))
+    strokes = Strokes.from_curves([[[32.0, 30.0]]], s, 0.6, 64, 64, angles=angle, absorption=np.full(3, 0.8))
     p = lift_strokes(strokes, budget=20_000, seed=0)
     xy = p.positions[:, :2] / p.domain.world_per_pixel
     np.testing.assert_allclose(xy.mean(axis=0), [32.0, 30.0], atol=0.02)

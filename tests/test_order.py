@@ -22,12 +22,8 @@ def random_strokes(n=300, k=6, h=96, w=128, seed=0):
     means = start[:, None, :] + step[:, None, None] * np.arange(k)[None, :, None] * direction[:, None, :]
     sigma = rng.uniform(1.0, 12.0, n)
     scales = np.stack([sigma * rng.uniform(1.0, 2.0, n), sigma], 1)
-    return Strokes(height=h, width=w, background=np.ones(3, np.float32), absorption=np.full(3, 0.5, np.float32),
-                   offsets=(np.arange(n + 1) * k).astype(np.int32),
-                   means=np.clip(means.reshape(-1, 2), 0, [w - 1, h - 1]).astype(np.float32),
-                   angles=np.repeat(angle, k).astype(np.float32), scales=scales.astype(np.float32),
-                   opacity=rng.uniform(0.2, 0.9, n).astype(np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=rng.permutation(n).astype(np.int32))
+    return Strokes.from_curves(np.clip(means, 0, [w - 1, h - 1]), scales, rng.uniform(0.2, 0.9, n), h, w,
+                               angles=np.repeat(angle, k), order=rng.permutation(n), absorption=np.full(3, 0.5))
 
 
 def two_region_plan(h=96, w=128):

@@ -242,15 +242,7 @@ def test_cli_plan_bad_input(tmp_path, capsys, case):
 # ---------------------------------------------------------------------------------- classifier
 
 def _strokes(points, scales, h=60, w=80):
-    lengths = [len(p) for p in points]
-    n = len(points)
-    return Strokes(height=h, width=w, background=np.ones(3, np.float32),
-                   absorption=np.full(3, 0.5, np.float32),
-                   offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32),
-                   means=np.concatenate(points).astype(np.float32),
-                   angles=np.zeros(sum(lengths), np.float32), scales=np.asarray(scales, np.float32),
-                   opacity=np.full(n, 0.5, np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32))
+    return Strokes.from_curves(points, scales, 0.5, h, w, absorption=np.full(3, 0.5))
 
 
 def test_classifier_majority_and_scaled_coordinates():

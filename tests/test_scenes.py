@@ -99,14 +99,7 @@ def test_suite_is_fast():
 
 def make_strokes(curves, scales, order=None, size=20):
     """Strokes from lists of (x, y) kernel centres, (N, 2) σ and a drawing order (default: as given)."""
-    n = len(curves)
-    offsets = np.concatenate([[0], np.cumsum([len(c) for c in curves])]).astype(np.int32)
-    means = np.array([p for c in curves for p in c], np.float32)
-    return Strokes(height=size, width=size, background=np.ones(3, np.float32), absorption=np.full(3, 0.5, np.float32),
-                   offsets=offsets, means=means, angles=np.zeros(len(means), np.float32),
-                   scales=np.asarray(scales, np.float32), opacity=np.full(n, 0.5, np.float32),
-                   region=np.full(n, -1, np.int32), layer=np.zeros(n, np.int32),
-                   order=np.arange(n, dtype=np.int32) if order is None else np.asarray(order, np.int32))
+    return Strokes.from_curves(curves, scales, 0.5, size, size, order=order, absorption=np.full(3, 0.5))
 
 
 def left_half(size=20):

@@ -13,10 +13,8 @@ SCALES = np.array([[1, 4], [2, 2], [0.5, 3]], np.float32)
 
 
 def file_strokes(kind=None) -> Strokes:
-    return Strokes(height=32, width=32, background=np.ones(3, np.float32), absorption=np.full(3, 0.5, np.float32),
-                   offsets=OFFSETS, means=MEANS, angles=np.zeros(6, np.float32), scales=SCALES,
-                   opacity=np.array([0.2, 0.5, 0.9], np.float32), region=np.array([0, 1, 2], np.int32),
-                   layer=np.zeros(3, np.int32), order=np.array([2, 0, 1], np.int32), kind=kind)
+    return Strokes.from_curves(np.split(MEANS, OFFSETS[1:-1]), SCALES, [0.2, 0.5, 0.9], 32, 32, kind=kind,
+                               region=[0, 1, 2], order=[2, 0, 1], absorption=np.full(3, 0.5))
 
 
 def host_strokes() -> HostStrokes:
@@ -65,8 +63,30 @@ def test_select_and_concat_carry_every_per_stroke_array():
 
 @pytest.mark.parametrize("name", ["centres", "extents", "arc_lengths", "path_lengths", "sizes", "counts"])
 def test_no_strokes(name):
-    s = Strokes(height=8, width=8, background=np.ones(3, np.float32), absorption=np.ones(3, np.float32),
-                offsets=np.zeros(1, np.int32), means=np.zeros((0, 2), np.float32), angles=np.zeros(0, np.float32),
-                scales=np.zeros((0, 2), np.float32), opacity=np.zeros(0, np.float32), region=np.zeros(0, np.int32),
-                layer=np.zeros(0, np.int32), order=np.zeros(0, np.int32))
+    s = Strokes.from_curves([], np.zeros((0, 2)), np.zeros(0), 8, 8, absorption=np.ones(3))
     assert len(getattr(s, name)) == 0 and len(s.point_stroke) == 0
+
+
+def test_from_curves_shapes_dtypes_and_defaults():
+    from sandwarp.colour import ABSORPTION
+
+    s = Strokes.from_curves([[[1, 2], [3, 4]], np.array([[5.0, 6.0]])], (2, 3), 0.5, 10, 12)
+    s.validate()
+    assert (s.height, s.width, s.n_strokes, s.n_kernels) == (10, 12, 2, 3) and s.meta == {}
+    expected = {"background": ((3,), np.float32), "absorption": ((3,), np.float32), "offsets": ((3,), np.int32),
+                "means": ((3, 2), np.float32), "angles": ((3,), np.float32), "scales": ((2, 2), np.float32),
+                "opacity": ((2,), np.float32), "region": ((2,), np.int32), "layer": ((2,), np.int32),
+                "order": ((2,), np.int32), "kind": ((2,), np.int8)}
+    assert {name: (getattr(s, name).shape, getattr(s, name).dtype) for name in expected} == expected
+    assert list(s.offsets) == [0, 2, 3] and s.means.tolist() == [[1, 2], [3, 4], [5, 6]]
+    assert s.scales.tolist() == [[2, 3], [2, 3]] and s.opacity.tolist() == [0.5, 0.5]
+    assert list(s.angles) == [0, 0, 0] and list(s.kind) == [0, 0] and list(s.region) == [-1, -1]
+    assert list(s.layer) == [0, 0] and list(s.order) == [0, 1]
+    assert list(s.background) == [1, 1, 1] and np.array_equal(s.absorption, ABSORPTION)
+    # one (N, K, 2) array of equal curves, and every per-stroke array given
+    w = Strokes.from_curves(np.zeros((3, 2, 2)), SCALES, [0.1, 0.2, 0.3], 8, 8, angles=np.arange(6), kind=[0, 1, 0],
+                            region=2, layer=[0, 1, 1], order=[2, 1, 0], background=0.9, absorption=[0.5, 0.4, 0.3],
+                            meta={"a": 1})
+    w.validate()
+    assert list(w.offsets) == [0, 2, 4, 6] and w.n_wipes == 1 and list(w.region) == [2, 2, 2]
+    assert list(w.order) == [2, 1, 0] and w.angles.dtype == np.float32 and w.meta == {"a": 1}

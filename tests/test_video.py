@@ -20,12 +20,8 @@ def make_strokes(n=40, k=6, h=48, w=64, seed=0):
     step = rng.uniform(1.0, 3.0, n)
     direction = np.stack([np.cos(angle), np.sin(angle)], 1)
     means = start[:, None, :] + step[:, None, None] * np.arange(k)[None, :, None] * direction[:, None, :]
-    s = Strokes(height=h, width=w, background=np.array([0.97, 0.95, 0.9], np.float32),
-                absorption=np.array([0.4, 0.45, 0.55], np.float32), offsets=(np.arange(n + 1) * k).astype(np.int32),
-                means=means.reshape(-1, 2).astype(np.float32), angles=np.repeat(angle, k).astype(np.float32),
-                scales=rng.uniform(1.0, 5.0, (n, 2)).astype(np.float32),
-                opacity=rng.uniform(0.3, 0.9, n).astype(np.float32), region=np.full(n, -1, np.int32),
-                layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32))
+    s = Strokes.from_curves(means, rng.uniform(1.0, 5.0, (n, 2)), rng.uniform(0.3, 0.9, n), h, w,
+                            angles=np.repeat(angle, k), background=[0.97, 0.95, 0.9], absorption=[0.4, 0.45, 0.55])
     return order_strokes(s)
 
 

@@ -127,13 +127,9 @@ def test_a_wipe_removes_at_most_the_sand_there(device):
 # -- the strokes file ------------------------------------------------------------------------
 
 def tiny_strokes(kind=None):
-    n = 3
-    offsets = np.array([0, 2, 3, 5], np.int32)
-    return Strokes(height=20, width=30, background=np.ones(3, np.float32), absorption=np.full(3, 0.8, np.float32),
-                   offsets=offsets, means=np.array([[3, 4], [6, 4], [10, 10], [20, 5], [22, 6]], np.float32),
-                   angles=np.zeros(5, np.float32), scales=np.full((n, 2), 2.0, np.float32),
-                   opacity=np.array([0.5, 0.4, 0.3], np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=np.array([2, 0, 1], np.int32), meta={"a": 1}, kind=kind)
+    curves = [[[3, 4], [6, 4]], [[10, 10]], [[20, 5], [22, 6]]]
+    return Strokes.from_curves(curves, (2.0, 2.0), [0.5, 0.4, 0.3], 20, 30, absorption=np.full(3, 0.8),
+                               order=[2, 0, 1], meta={"a": 1}, kind=kind)
 
 
 def test_strokes_default_to_deposits_and_round_trip_version_2(tmp_path):

@@ -12,31 +12,22 @@ from sandwarp.video import process_frames, schedule_from_order
 
 def dark_field_with_light_lines(h=48, w=64) -> Strokes:
     """Broad deposits covering the canvas in rows, then three thin horizontal wipes across them."""
-    means, angles, scales, opacity, kind, offsets = [], [], [], [], [], [0]
+    curves, scales, opacity, kind = [], [], [], []
     for row in range(6):
         for col in range(4):
             xs = col * 16 + 4 + 4 * np.arange(3)
-            means += [[x, row * 8 + 4] for x in xs]
-            angles += [0.0] * 3
+            curves.append([[x, row * 8 + 4] for x in xs])
             scales.append([5.0, 5.0])
             opacity.append(0.15)
             kind.append(0)
-            offsets.append(offsets[-1] + 3)
     for y in (12.0, 24.0, 36.0):
         xs = 6 + 4 * np.arange(13)
-        means += [[x, y] for x in xs]
-        angles += [0.0] * 13
+        curves.append([[x, y] for x in xs])
         scales.append([2.5, 1.0])
         opacity.append(1.0)
         kind.append(1)
-        offsets.append(offsets[-1] + 13)
-    n = len(kind)
-    return Strokes(height=h, width=w, background=np.ones(3, np.float32), absorption=np.full(3, 0.8, np.float32),
-                   offsets=np.asarray(offsets, np.int32), means=np.asarray(means, np.float32),
-                   angles=np.asarray(angles, np.float32), scales=np.asarray(scales, np.float32),
-                   opacity=np.asarray(opacity, np.float32), region=np.full(n, -1, np.int32),
-                   layer=np.zeros(n, np.int32), order=np.arange(n, dtype=np.int32)[::-1].copy(),
-                   kind=np.asarray(kind, np.int8))
+    return Strokes.from_curves(curves, scales, opacity, h, w, kind=kind, order=np.arange(len(kind))[::-1],
+                               absorption=np.full(3, 0.8))
 
 
 def fitted_picture(s: Strokes) -> np.ndarray:
@@ -133,12 +124,7 @@ def test_wipe_removal_keeps_the_optical_depth_of_the_2d_colour(device):
             self.n_active_dev = wp.array([len(positions)], dtype=wp.int32, device=device)
 
     b, c = np.array([1.0, 0.9, 0.8]), np.array([0.8, 0.8, 0.7])
-    offsets = np.array([0, 1], np.int32)
-    wipe = Strokes(height=8, width=8, background=b.astype(np.float32), absorption=c.astype(np.float32),
-                   offsets=offsets, means=np.array([[4.0, 4.0]], np.float32), angles=np.zeros(1, np.float32),
-                   scales=np.array([[40.0, 40.0]], np.float32), opacity=np.array([0.5], np.float32),
-                   region=np.full(1, -1, np.int32), layer=np.zeros(1, np.int32), order=np.zeros(1, np.int32),
-                   kind=np.ones(1, np.int8))
+    wipe = Strokes.from_curves([[[4.0, 4.0]]], (40.0, 40.0), 0.5, 8, 8, kind=1, background=b, absorption=c)
     rng = np.random.default_rng(0)
     n = 40_000
     positions = np.concatenate([rng.uniform(3.9, 4.1, (n, 2)), np.zeros((n, 1))], axis=1) * 1e-3  # 1 mm a px

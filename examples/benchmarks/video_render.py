@@ -52,13 +52,9 @@ def paper_strokes(n: int = 700, k: int = 20, width: int = 512, height: int = 288
     theta = heading[:, None] + bend[:, None] * np.arange(k)[None, :]
     step = 0.8 * sigma[:, None, None] * np.stack([np.cos(theta), np.sin(theta)], -1)
     means = start[:, None, :] + np.cumsum(step, axis=1) - step[:, :1]
-    s = Strokes(height=height, width=width, background=np.array([0.96, 0.93, 0.86], np.float32),
-                absorption=np.array([0.55, 0.6, 0.7], np.float32), offsets=(np.arange(n + 1) * k).astype(np.int32),
-                means=np.clip(means.reshape(-1, 2), 0, [width, height]).astype(np.float32),
-                angles=theta.reshape(-1).astype(np.float32),
-                scales=np.stack([sigma * rng.uniform(1.0, 2.5, n), sigma], 1).astype(np.float32),
-                opacity=rng.uniform(0.05, 0.5, n).astype(np.float32), region=np.full(n, -1, np.int32),
-                layer=(sigma < 6).astype(np.int32), order=np.arange(n, dtype=np.int32))
+    s = Strokes.from_curves(np.clip(means, 0, [width, height]), np.stack([sigma * rng.uniform(1.0, 2.5, n), sigma], 1),
+                            rng.uniform(0.05, 0.5, n), height, width, angles=theta.reshape(-1), layer=sigma < 6,
+                            background=[0.96, 0.93, 0.86], absorption=[0.55, 0.6, 0.7])
     return order_strokes(s)
 
 
