@@ -311,3 +311,27 @@ def test_studio_cli_refuses_bad_input_with_one_error_line(tmp_path, capsys):
     for args in (["studio", str(tmp_path / "missing.png")], ["studio", str(bad)]):
         code, _, err = run_cli(args + ["--device", "cpu", "--out", tmp_path / "out"], capsys)
         assert code == 1 and err.strip().splitlines()[-1].startswith("Error: ")
+
+
+def test_the_comb_ploughs_parallel_grooves_on_the_canvas(tmp_path):
+    from sandwarp.studio.protocol import ToolSettings
+    from sandwarp.studio.tools import COMB_TEETH, Table, comb
+
+    table = Table(pour_height=10.0, smear_depth=2.0, wipe_depth=20.0, canvas=(32.0, 24.0))
+    settings = ToolSettings("comb", radius=6.0, strength=0.8, rate=0.0)
+    teeth = comb([[4.0, 12.0], [20.0, 12.0]], settings, table)
+    assert len(teeth) == COMB_TEETH and all(t["type"] == "smear" and t["radius"] == 2.0 for t in teeth)
+    assert sorted(t["path"][0][1] for t in teeth) == [8.0, 12.0, 16.0]  # 2 · radius / teeth apart, centred
+    assert all(t["path"][0][0] == 4.0 and t["path"][1][0] == 20.0 for t in teeth)
+    edge = comb([[4.0, 1.0]], settings, table)
+    assert min(p[1] for t in edge for p in t["path"]) == 0.0  # a dot at the edge: teeth kept on the canvas
+
+    session = Session(small_sand(), tmp_path / "studio")
+    drag(session, "comb", [[4, 12], [28, 12]], strength=1.0)
+    for _ in range(4):
+        session.run_tick()
+    start, live = session.start_particles, session.solver.to_particles()
+    dom = live.domain
+    before, _ = column_maps(start.positions, start.volumes, start.extinction, dom.image_size, dom.world_per_pixel)
+    after, _ = column_maps(live.positions, live.volumes, live.extinction, dom.image_size, dom.world_per_pixel)
+    assert after[11:13, 10:22].mean() < 0.6 * before[11:13, 10:22].mean()  # ploughed along the hand (on this coarse grid the teeth's grooves merge)

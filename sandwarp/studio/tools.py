@@ -19,6 +19,8 @@ import numpy as np
 from sandwarp.physics.edits import EDITS_FORMAT, Action, parse_edits
 from sandwarp.physics.particles import Particles
 
+COMB_TEETH = 3  # smears side by side (at most the solver's MAX_CONTACTS act at once)
+
 if TYPE_CHECKING:
     from sandwarp.studio.protocol import ToolSettings
 
@@ -26,11 +28,13 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class Table:
     """The sand's heights, px: pours fall from ``pour_height`` (halfway up the domain), a smear sweeps
-    ``smear_depth`` up from the glass (the sand's thickness), a wipe the domain's whole ``wipe_depth``."""
+    ``smear_depth`` up from the glass (the sand's thickness), a wipe the domain's whole ``wipe_depth``;
+    and the ``canvas`` (W, H) px the paths stay on."""
 
     pour_height: float
     smear_depth: float
     wipe_depth: float
+    canvas: tuple[float, float] = (math.inf, math.inf)  # (W, H) px: tool paths stay on it
 
     @classmethod
     def of(cls, particles: Particles) -> Table:
@@ -38,7 +42,7 @@ class Table:
         top = float(dom.interior()[1][2]) / dom.world_per_pixel
         thickness = float(np.percentile(particles.positions[:, 2], 98)) if particles.count else 0.0
         return cls(pour_height=0.5 * top, smear_depth=max(1.0, math.ceil(1.2 * thickness / dom.world_per_pixel)),
-                   wipe_depth=top)
+                   wipe_depth=top, canvas=(float(dom.image_size[1]), float(dom.image_size[0])))
 
 
 def smear(path: list, s: ToolSettings, table: Table) -> list[dict]:
@@ -50,11 +54,25 @@ def wipe(path: list, s: ToolSettings, table: Table) -> list[dict]:
     return [{"type": "smear", "path": path, "radius": s.radius, "depth": table.wipe_depth, "strength": 1.0}]
 
 
+def comb(path: list, s: ToolSettings, table: Table) -> list[dict]:
+    """``COMB_TEETH`` smears side by side across a comb ``2·radius`` wide: the hand's path shifted by
+    each tooth's place along the path's normal (the normal of its first to last point; across x for
+    a dot), kept on the canvas, each tooth ``radius / COMB_TEETH`` wide, ploughing parallel grooves."""
+    points = np.asarray(path, dtype=np.float64)
+    chord = points[-1] - points[0]
+    length = float(np.hypot(*chord))
+    normal = np.array([-chord[1], chord[0]]) / length if length > 0 else np.array([0.0, 1.0])
+    tooth = s.radius / COMB_TEETH
+    places = (np.arange(COMB_TEETH) - (COMB_TEETH - 1) / 2) * 2.0 * tooth
+    return [{"type": "smear", "path": np.clip(points + d * normal, 0.0, table.canvas).tolist(), "radius": tooth,
+             "depth": table.smear_depth, "strength": s.strength} for d in places]
+
+
 def pour(path: list, s: ToolSettings, table: Table) -> list[dict]:
     return [{"type": "pour", "path": path, "radius": s.radius, "rate": s.rate, "height": table.pour_height}]
 
 
-TOOLS = {"smear": smear, "pour": pour, "wipe": wipe}
+TOOLS = {"smear": smear, "pour": pour, "wipe": wipe, "comb": comb}
 
 
 def tick_actions(settings: ToolSettings, path: list[tuple[float, float]], table: Table, start: float,
