@@ -25,7 +25,7 @@ from sandwarp.fit.adan import Adan, AdanConfig
 from sandwarp.fit.config import FitConfig, TopologyConfig
 from sandwarp.fit.graph import StepGraph
 from sandwarp.fit.init import SeedRegion, base_sigma, edge_tangents, init_strokes, sample_seeds, straight_curves
-from sandwarp.fit.losses import (background_loss, detail_smoothness, geometry_loss, reconstruction_loss,
+from sandwarp.fit.losses import (detail_smoothness, reconstruction_loss, stroke_regularizers,
                                  stroke_smoothness)
 from sandwarp.fit.params import ScaleBounds, StrokeParams
 from sandwarp.fit.topology import HostStrokes, TopologyReport, append_strokes, apply_topology
@@ -159,12 +159,8 @@ class Fitter:
         else:
             mse, excess = composite_losses(self.density(), self.target, *self.colours)
         rec = mse + self.config.excess_weight * excess
-        total = rec
-        if self.config.curve_guidance:
-            total = total + geometry_loss(self.params, self.config)
-        if self.params.background.any():
-            total = total + background_loss(self.params, self.prior_weight,
-                                            self.config.background_radius_px * self.px_scale, self.config)
+        total = rec + stroke_regularizers(self.params, self.config, self.prior_weight,
+                                          self.config.background_radius_px * self.px_scale)
         return total, rec
 
     # -- optimisation -------------------------------------------------------------------------

@@ -36,6 +36,21 @@ def geometry_loss(params: StrokeParams, config: FitConfig) -> torch.Tensor:
     return config.spring_weight * spring.sum() + config.smooth_weight * smooth.sum()
 
 
+def stroke_regularizers(params: StrokeParams, config: FitConfig, prior_weight: torch.Tensor,
+                        background_radius_px: float) -> torch.Tensor:
+    """λ_g L_geom + λ_s L_scale, the stroke terms of the loss (module docstring), a scalar: the
+    curve terms where strokes are curves (not the CG ablation), the broad-stroke prior where any
+    stroke is background. ``prior_weight`` (N,) and ``background_radius_px`` as ``background_loss``
+    takes them. A new stroke regularizer is a function here, a term below and its weight in
+    ``FitConfig``."""
+    total = torch.zeros((), device=params.means.device)
+    if config.curve_guidance:
+        total = total + geometry_loss(params, config)
+    if params.background.any():
+        total = total + background_loss(params, prior_weight, background_radius_px, config)
+    return total
+
+
 def detail_smoothness(target: np.ndarray, blur_px: float, window_px: float, tolerance: float) -> np.ndarray:
     """(H, W) float32 in [0, 1]: how well a broad stroke can render the target here (1 = smooth).
 
