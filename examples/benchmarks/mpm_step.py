@@ -72,7 +72,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default=None, help="comma-separated particle counts")
     ap.add_argument("--steps", type=int, default=None, help="timed steps per size (default 1000 GPU, 100 CPU)")
     ap.add_argument("--no-graph", action="store_true", help="plain launches instead of CUDA graphs")
-    ap.add_argument("--scatter-groups", default=str(SimConfig().scatter_group),
+    ap.add_argument("--scatter-groups", default="0,8",
                     help="comma-separated SimConfig.scatter_group values to time (GPU)")
     ap.add_argument("--json", default=None, help="write the rows as JSON here")
     args = ap.parse_args(argv)

@@ -39,6 +39,8 @@ class SimConfig:
             the active particles are sorted by cell, and each thread adds a run of this many
             consecutive ones to one stencil node, with one atomic per cell it meets
             (``kernels.mpm.p2g_grouped``); ≤ 1 scatters one particle a thread (``p2g``, as on the CPU).
+            Default 0: on an H100 (CUDA graphs, 300 steps) the plain scatter is the faster, 0.87 against
+            0.97 ms a step at 1M particles and 0.174 against 0.182 ms at 97k (group 8, sort included).
         particle_bytes / node_bytes: device memory per particle and per grid node (the solver's
             arrays), used to refuse a domain too large for the device before allocating it.
         host_particle_bytes: host memory per particle of a whole ``simulate`` (the loaded file,
@@ -55,7 +57,7 @@ class SimConfig:
     walls: bool = True
     substeps_per_launch: int = 20
     use_graph: bool = True
-    scatter_group: int = 8
+    scatter_group: int = 0
     particle_bytes: int = 4 * (3 + 3 + 9 + 9 + 9 + 1 + 1 + 4)  # state + the sort's keys and order (2 × 2)
     node_bytes: int = 4 * (3 + 1)
     host_particle_bytes: int = 360
