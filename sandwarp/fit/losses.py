@@ -37,13 +37,13 @@ def geometry_loss(params: StrokeParams, config: FitConfig) -> torch.Tensor:
 
 
 def stroke_regularizers(params: StrokeParams, config: FitConfig, prior_weight: torch.Tensor,
-                        background_radius_px: float) -> torch.Tensor:
+                        background_radius_px: float) -> torch.Tensor | float:
     """λ_g L_geom + λ_s L_scale, the stroke terms of the loss (module docstring), a scalar: the
     curve terms where strokes are curves (not the CG ablation), the broad-stroke prior where any
     stroke is background. ``prior_weight`` (N,) and ``background_radius_px`` as ``background_loss``
     takes them. A new stroke regularizer is a function here, a term below and its weight in
-    ``FitConfig``."""
-    total = torch.zeros((), device=params.means.device)
+    ``FitConfig``. 0.0 (a float, nothing allocated) when no term applies."""
+    total = 0.0
     if config.curve_guidance:
         total = total + geometry_loss(params, config)
     if params.background.any():

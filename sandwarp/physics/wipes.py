@@ -35,16 +35,20 @@ MIN_RADIUS_CELLS = 1.0
 FINGER_SPEED = 1.5  # m/s
 
 
+def wipes_in_order(strokes: Strokes) -> np.ndarray:
+    """(n,) ids of the wipe strokes in drawing order."""
+    wipes = np.flatnonzero(strokes.kind == WIPE)
+    return wipes[np.argsort(strokes.order[wipes], kind="stable")]
+
+
 def wipe_windows(strokes: Strokes, begin: float, world_per_pixel: float) -> np.ndarray:
     """(N, 2) (start, end) s of the wipes (other rows 0): one after another in drawing order from
     ``begin``, the finger moving at ``FINGER_SPEED`` along each path (``world_per_pixel`` m a px)."""
     out = np.zeros((strokes.n_strokes, 2))
-    wipes = np.flatnonzero(strokes.kind == WIPE)
+    wipes = wipes_in_order(strokes)
     if not len(wipes):
         return out
-    wipes = wipes[np.argsort(strokes.order[wipes], kind="stable")]
-    steps = np.linalg.norm(np.diff(strokes.means.astype(np.float64), axis=0), axis=1)
-    length = np.array([steps[strokes.offsets[i]:strokes.offsets[i + 1] - 1].sum() for i in wipes]) + 1.0
+    length = strokes.arc_lengths[wipes] + 1.0
     ends = begin + np.cumsum(length) * world_per_pixel / FINGER_SPEED
     out[wipes, 1] = ends
     out[wipes, 0] = np.concatenate([[begin], ends[:-1]])
@@ -62,9 +66,9 @@ def wipe_smears(strokes: Strokes, windows: np.ndarray, domain: Domain) -> list[S
     ((N, 2), every stroke's time window) over the sand of ``domain``."""
     depth_px = float(domain.interior()[1][2] / domain.world_per_pixel)
     out = []
-    for i in np.flatnonzero(strokes.kind == WIPE)[np.argsort(strokes.order[strokes.kind == WIPE], kind="stable")]:
+    for i in wipes_in_order(strokes):
         start, end = (float(v) for v in windows[i])
-        path = strokes.means[strokes.offsets[i]:strokes.offsets[i + 1]].astype(np.float64)
+        path = strokes.means[strokes.stroke_points(i)].astype(np.float64)
         out.append(Smear(start, max(end - start, 1e-6), path, wipe_radius_px(strokes, int(i), domain), depth_px, 1.0))
     return out
 
@@ -86,8 +90,8 @@ class WipeRemoval(Control):
 
     Kernel k of a wipe's K acts when the finger passes it, at start + (k+1)/K · duration of the
     wipe's window, in one launch of ``kernels.wipe.remove_under_wipes`` per stop on the solver's
-    device (the particle volumes never leave it).  The sand a pixel keeps is chosen so its top view keeps the 2D colour: the 2D
-    model is linear in the density, C(S) = max(b − c·S, 0), the render Beer–Lambert in the column,
+    device (the particle volumes never leave it).  The sand a pixel keeps is chosen so its top
+    view keeps the 2D colour: the 2D model is linear in the density, C(S) = max(b − c·S, 0), the render Beer–Lambert in the column,
     C = b·exp(−τ) with τ ∝ the sand left, and the lift calibrated the particles' κ so that the
     deposits' column shows C(D) (``lift.calibrated_extinction``).  So after the wipe kernels up to k
     the column must keep the share τ(S_k)/τ(D) of its sand, τ(x) = mean over RGB of
@@ -107,15 +111,12 @@ class WipeRemoval(Control):
 
     def __init__(self, strokes: Strokes, windows: np.ndarray, deposit_density: np.ndarray,
                  world_per_pixel: float, seed: int = 0):
-        rows = []
-        for i in np.flatnonzero(strokes.kind == WIPE):
-            a, b = strokes.offsets[i], strokes.offsets[i + 1]
-            start, end = windows[i]
-            rows += [(start + (k - a + 1) / (b - a) * (end - start), k, i) for k in range(a, b)]
-        rows.sort()
-        self.times = np.array([r[0] for r in rows])
-        kernel = np.array([r[1] for r in rows], np.int64)
-        stroke = np.array([r[2] for r in rows], np.int64)
+        kernel = strokes.points_of(np.flatnonzero(strokes.kind == WIPE))
+        stroke = strokes.point_stroke[kernel]
+        along = (kernel - strokes.offsets[stroke] + 1) / strokes.counts[stroke]  # (k+1)/K
+        times = windows[stroke, 0] + along * (windows[stroke, 1] - windows[stroke, 0])
+        by_time = np.lexsort((stroke, kernel, times))  # time, then kernel: the order the finger passes them
+        self.times, kernel, stroke = times[by_time], kernel[by_time], stroke[by_time]
         self.tables = {"means": strokes.means[kernel].reshape(-1, 2), "angles": strokes.angles[kernel],
                        "scales": strokes.scales[stroke].reshape(-1, 2), "opacity": strokes.opacity[stroke]}
         self.deposit = np.ascontiguousarray(deposit_density, dtype=np.float32)
