@@ -274,7 +274,7 @@ class Fitter:
         first = int(s.curve.max(initial=-1)) + 1
         new = self._detail_strokes(np.zeros((0, 2)), k, first)
         if excess is not None:
-            wipe_kernels = int(np.diff(s.offsets)[s.kind == WIPE].sum())
+            wipe_kernels = int(s.counts[s.kind == WIPE].sum())
             free = min(self.wipe_kernel_budget - wipe_kernels, self.kernel_budget - len(s.means))
             rng = np.random.default_rng([cfg.seed, self.iteration, WIPE])
             new = self._detail_strokes(sample_seeds(excess, max(0, free) // k, rng), k, first, WIPE)
