@@ -287,8 +287,8 @@ def g2p(
     """Gather velocity and APIC affine velocity, move, update elastic F with plasticity, new stress.
 
     Freeze (``freeze[0]``, see ``sand_tools.FreezeParams``): a particle farther than the safe
-    radius from every active contact and slower than the threshold is held still (v = 0, C = 0,
-    F unchanged) but keeps scattering its mass.  Positions are clamped to stay one cell
+    radius from every active contact and slower than the threshold (the wake threshold when it was
+    held still the step before) is held still (v = 0, C = 0, F unchanged) but keeps scattering its mass.  Positions are clamped to stay one cell
     inside the grid and above the table.  ``bad[0]`` is set when a non-finite value appears.
     """
     p = wp.tid()
@@ -308,7 +308,9 @@ def g2p(
                 gv = grid_v[b[0] + i, b[1] + j, b[2] + k]
                 new_v += w * gv
                 new_c += (4.0 * w * inv_dx * inv_dx) * wp.outer(gv, node_offset(st, i, j, k, dx))
-    if is_frozen(freeze[0], xp, wp.length(new_v), contact_center, contact_params):
+    vp = v[p]
+    resting = vp[0] == 0.0 and vp[1] == 0.0 and vp[2] == 0.0
+    if is_frozen(freeze[0], xp, wp.length(new_v), resting, contact_center, contact_params):
         v[p] = wp.vec3(0.0)
         affine[p] = wp.mat33(0.0)
         return

@@ -20,6 +20,45 @@ ROW_CACHE = wp.constant(32)  # pixels of a footprint row whose weights are compu
 RowWeights = wp.types.vector(length=int(ROW_CACHE), dtype=float)
 
 
+@wp.struct
+class Footprint:
+    """The pixels a particle's footprint reaches, rows i0…i1 and columns j0…j1 (inclusive; empty when
+    i0 > i1 or j0 > j1), and its Gaussian e^{−(d² − base)·k} along each axis, k = 1/(2σ²), taken relative
+    to the pixel nearest the particle (base_x, base_y: that pixel's squared distance, px²)."""
+
+    i0: int
+    i1: int
+    j0: int
+    j1: int
+    k: float
+    base_x: float
+    base_y: float
+
+
+@wp.func
+def footprint(cx: float, cy: float, sigma: float, h: int, w: int) -> Footprint:
+    """The footprint of a particle at (cx, cy) px on an H × W image: 3σ, at least its own pixel."""
+    f = Footprint()
+    reach = wp.max(FOOTPRINT_CUTOFF * sigma, 0.5)
+    f.j0 = wp.max(int(wp.floor(cx - reach)), 0)
+    f.j1 = wp.min(int(wp.floor(cx + reach)), w - 1)
+    f.i0 = wp.max(int(wp.floor(cy - reach)), 0)
+    f.i1 = wp.min(int(wp.floor(cy + reach)), h - 1)
+    f.k = 1.0 / (2.0 * sigma * sigma)
+    near_x = float(wp.clamp(int(wp.floor(cx)), f.j0, f.j1)) + 0.5 - cx
+    near_y = float(wp.clamp(int(wp.floor(cy)), f.i0, f.i1)) + 0.5 - cy
+    f.base_x = near_x * near_x
+    f.base_y = near_y * near_y
+    return f
+
+
+@wp.func
+def axis_weight(pixel: int, centre: float, base: float, k: float) -> float:
+    """The footprint's Gaussian along one axis at pixel index ``pixel`` (centre at +0.5 px)."""
+    d = float(pixel) + 0.5 - centre
+    return wp.exp(-(d * d - base) * k)
+
+
 @wp.kernel
 def splat_columns(
     x: wp.array(dtype=wp.vec3),
@@ -43,53 +82,66 @@ def splat_columns(
     p = wp.tid()
     if p >= n:
         return
-    h = thickness.shape[0]
-    w = thickness.shape[1]
     cx = x[p][0] / world_per_pixel
     cy = x[p][1] / world_per_pixel
-    reach = wp.max(FOOTPRINT_CUTOFF * sigma, 0.5)
-    j0 = wp.max(int(wp.floor(cx - reach)), 0)
-    j1 = wp.min(int(wp.floor(cx + reach)), w - 1)
-    i0 = wp.max(int(wp.floor(cy - reach)), 0)
-    i1 = wp.min(int(wp.floor(cy + reach)), h - 1)
-    if j0 > j1 or i0 > i1:
+    f = footprint(cx, cy, sigma, thickness.shape[0], thickness.shape[1])
+    if f.j0 > f.j1 or f.i0 > f.i1:
         return
-    k = 1.0 / (2.0 * sigma * sigma)
-    near_x = float(wp.clamp(int(wp.floor(cx)), j0, j1)) + 0.5 - cx  # weights relative to the nearest pixel
-    near_y = float(wp.clamp(int(wp.floor(cy)), i0, i1)) + 0.5 - cy
-    base_x = near_x * near_x
-    base_y = near_y * near_y
-    cached = j1 - j0 < ROW_CACHE
+    cached = f.j1 - f.j0 < ROW_CACHE
     ex = RowWeights()
     sum_x = float(0.0)
-    for j in range(j0, j1 + 1):
-        d = float(j) + 0.5 - cx
-        e = wp.exp(-(d * d - base_x) * k)
+    for j in range(f.j0, f.j1 + 1):
+        e = axis_weight(j, cx, f.base_x, f.k)
         if cached:
-            ex[j - j0] = e
+            ex[j - f.j0] = e
         sum_x += e
     sum_y = float(0.0)
-    for i in range(i0, i1 + 1):
-        d = float(i) + 0.5 - cy
-        sum_y += wp.exp(-(d * d - base_y) * k)
+    for i in range(f.i0, f.i1 + 1):
+        sum_y += axis_weight(i, cy, f.base_y, f.k)
     total = sum_x * sum_y
     if total <= 0.0:
         return
     column = volume[p] / (world_per_pixel * world_per_pixel * total)
     kappa = extinction[p]
-    for i in range(i0, i1 + 1):
-        dy = float(i) + 0.5 - cy
-        row = column * wp.exp(-(dy * dy - base_y) * k)
-        for j in range(j0, j1 + 1):
+    for i in range(f.i0, f.i1 + 1):
+        row = column * axis_weight(i, cy, f.base_y, f.k)
+        for j in range(f.j0, f.j1 + 1):
             e = float(0.0)
             if cached:
-                e = ex[j - j0]
+                e = ex[j - f.j0]
             else:
-                d = float(j) + 0.5 - cx
-                e = wp.exp(-(d * d - base_x) * k)
+                e = axis_weight(j, cx, f.base_x, f.k)
             c = row * e
             wp.atomic_add(thickness, i, j, c)
             wp.atomic_add(optical_depth, i, j, c * kappa)
+
+
+@wp.kernel
+def gather_footprint(
+    x: wp.array(dtype=wp.vec3),
+    n: int,
+    world_per_pixel: float,
+    sigma: float,
+    image: wp.array2d(dtype=float),
+    out: wp.array(dtype=float),
+):
+    """Per particle p < n: out[p] = the mean of ``image`` (H, W) over p's footprint, weighted as
+    ``splat_columns`` spreads it (the adjoint of the splat, per unit of the particle's volume)."""
+    p = wp.tid()
+    if p >= n:
+        return
+    cx = x[p][0] / world_per_pixel
+    cy = x[p][1] / world_per_pixel
+    f = footprint(cx, cy, sigma, image.shape[0], image.shape[1])
+    weighted = float(0.0)
+    total = float(0.0)
+    for i in range(f.i0, f.i1 + 1):
+        ey = axis_weight(i, cy, f.base_y, f.k)
+        for j in range(f.j0, f.j1 + 1):
+            e = ey * axis_weight(j, cx, f.base_x, f.k)
+            weighted += e * image[i, j]
+            total += e
+    out[p] = wp.where(total > 0.0, weighted / total, 0.0)
 
 
 @wp.kernel

@@ -30,12 +30,16 @@ class ContactParams:
 
 @wp.struct
 class FreezeParams:
-    """Freeze settings (``freeze[0]``): with ``active`` ≠ 0, ``g2p`` holds still every particle slower
-    than ``speed_threshold`` and farther than ``safe_radius`` from every active contact."""
+    """Freeze settings (``freeze[0]``): with ``active`` ≠ 0, ``g2p`` holds still every particle farther
+    than ``safe_radius`` from every active contact that is slower than ``speed_threshold``, or, when it
+    was held still the step before (its velocity is 0), slower than ``wake_threshold``: sand at rest
+    stays at rest until something pushes it harder than what puts moving sand to rest (static
+    friction against sliding friction)."""
 
     active: wp.int32  # 1: freeze on, 0: off
     safe_radius: float  # m, horizontal distance from an active contact's centre
     speed_threshold: float  # m/s, of the particle's gathered grid velocity
+    wake_threshold: float  # m/s, the same for a particle at rest (≥ speed_threshold)
 
 
 @wp.func
@@ -86,10 +90,14 @@ def far_from_contacts(xp: wp.vec3, safe_radius: float, contact_center: wp.array(
 
 
 @wp.func
-def is_frozen(freeze: FreezeParams, xp: wp.vec3, speed: float, contact_center: wp.array(dtype=wp.vec3),
-              contact_params: wp.array(dtype=ContactParams)) -> bool:
-    """Does the freeze hold a particle at ``xp`` (m) moving at ``speed`` (m/s) still?"""
-    if freeze.active == 0 or speed >= freeze.speed_threshold:
+def is_frozen(freeze: FreezeParams, xp: wp.vec3, speed: float, resting: bool,
+              contact_center: wp.array(dtype=wp.vec3), contact_params: wp.array(dtype=ContactParams)) -> bool:
+    """Does the freeze hold a particle at ``xp`` (m) still whose gathered velocity has ``speed`` (m/s)
+    (``resting``: its velocity is 0, it was held still the step before)?"""
+    threshold = freeze.speed_threshold
+    if resting:
+        threshold = freeze.wake_threshold
+    if freeze.active == 0 or speed >= threshold:
         return False
     return far_from_contacts(xp, freeze.safe_radius, contact_center, contact_params)
 

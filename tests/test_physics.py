@@ -50,6 +50,24 @@ def test_free_fall_matches_half_g_t_squared(device):
     assert np.ptp(sol.positions() - p.positions, axis=0).max() < 1e-4
 
 
+def test_freeze_holds_sand_at_rest_until_pushed_past_the_wake_threshold(device):
+    """Free fall adds g·dt a step.  With the sleep threshold below that and the wake threshold above,
+    sand at rest (velocity 0) stays put while moving sand keeps falling; without a wake threshold the
+    sand at rest falls too."""
+    p = block(air_domain(), (0.05, 0.05, 0.09), (0.11, 0.11, 0.13), 0.005)
+    g_dt = 9.81 * SimConfig().cfl * 0.01 / p.material.wave_speed  # gravity's impulse in one (CFL) step, m/s
+    moving = Particles(**{**p.__dict__, "velocities": np.tile(np.float32([0.0, 0.0, -0.01]), (p.count, 1))})
+    drops = {}
+    for name, particles, wake in (("resting", p, 3.0 * g_dt), ("moving", moving, 3.0 * g_dt), ("no wake", p, None)):
+        sol = MPMSolver(particles, SimConfig(), device)
+        sol.set_freeze(True, 0.0, 0.5 * g_dt, wake)
+        sol.advance(0.05)
+        drops[name] = float(np.mean(p.positions[:, 2] - sol.positions()[:, 2]))
+    assert drops["resting"] == 0.0
+    assert drops["moving"] > 0.5 * 9.81 * 0.05**2 * 0.99
+    assert drops["no wake"] > 0.5 * 9.81 * 0.05**2 * 0.99
+
+
 def test_momentum_changes_only_by_gravity_and_mass_is_conserved(device):
     centre = np.array([0.08, 0.08, 0.09])
     rng = np.random.default_rng(3)

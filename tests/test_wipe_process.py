@@ -107,38 +107,80 @@ def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
     assert [a.start for a in again] == starts
 
 
-def test_wipe_removal_keeps_the_optical_depth_of_the_2d_colour(device):
-    """Particles under one wipe kernel on uniform deposits D keep, in expectation, the share
-    τ(max(D − w, 0)) / τ(D) of the column (τ the RGB mean of −ln(C/b)), so the top view keeps the
-    2D colour; where the wipe takes more than D they all go, where D stays black none does."""
+def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines(device):
+    """The planned removal takes the sand under the wipes and the sand beside them whose footprint
+    reaches into the light lines, so the top view of what stays is the 2D wiped picture; a plan
+    without its Richardson–Lucy steps (the footprint mean of the kept share at each particle) leaves
+    a haze over the lines.  Each lifted particle goes with the wipe kernel nearest to it."""
+    from dataclasses import replace
+
+    import sandwarp.physics.wipes as wipes
+    from sandwarp.metrics.image import psnr
+    from sandwarp.physics.lift import lift_strokes
+    from sandwarp.physics.render import footprint_sigma, render_top
+
+    s = dark_field_with_light_lines()
+    s = s.with_order(drawing_order(s))
+    p = lift_strokes(s, budget=20_000, device=device)
+    sigma = footprint_sigma(p.positions, p.domain.image_size, p.domain.world_per_pixel)
+    picture = fitted_picture(s)
+
+    def wiped(plan):
+        kept = replace(p, volumes=np.where(plan < 0, p.volumes, 0.0).astype(np.float32))
+        return render_top(kept, device, sigma)
+
+    plan = wipes.plan_wipe_removal(s, p, sigma, device, seed=0)
+    top = wiped(plan)
+    assert psnr(top, picture) > 27.0
+    assert abs(top[23:26, 10:54].mean() - picture[23:26, 10:54].mean()) < 0.04  # the middle line is light
+    assert abs(top[28:33, 10:54].mean() - picture[28:33, 10:54].mean()) < 0.02  # the field stays dark
+
+    original = wipes.REMOVAL_ITERATIONS
+    try:
+        wipes.REMOVAL_ITERATIONS = 0
+        haze = wiped(wipes.plan_wipe_removal(s, p, sigma, device, seed=0))
+    finally:
+        wipes.REMOVAL_ITERATIONS = original
+    assert psnr(top, picture) > psnr(haze, picture) + 2.0
+
+    lifted = plan >= 0
+    kernels = wipes.finger_kernels(s)
+    assert lifted.any() and plan.max() < kernels.size
+    px = p.positions[lifted, :2] / p.domain.world_per_pixel
+    centre = s.means[kernels[plan[lifted]]]
+    assert np.all(np.abs(px[:, 1] - centre[:, 1]) < 3.0 + 3.0 * sigma)  # the wipe's support and a footprint
+    th = s.angles[kernels]
+    sc = s.scales[s.point_stroke[kernels]]
+    r = px[:, None, :] - s.means[kernels][None]
+    u = (np.cos(th) * r[..., 0] + np.sin(th) * r[..., 1]) / sc[:, 0]
+    v = (-np.sin(th) * r[..., 0] + np.cos(th) * r[..., 1]) / sc[:, 1]
+    q = u * u + v * v
+    np.testing.assert_allclose(q[np.arange(len(q)), plan[lifted]], q.min(axis=1), rtol=1e-4, atol=1e-4)
+    line_y = np.array([12.0, 24.0, 36.0])
+    far = np.min(np.abs(p.positions[:, 1:2] / p.domain.world_per_pixel - line_y), axis=1) > 3.0 + 3.0 * sigma
+    assert np.all(plan[far] == -1)  # sand out of reach of every wipe stays
+
+
+def test_wipe_removal_lifts_each_kernels_sand_when_the_finger_passes_it(device):
     import warp as wp
 
-    from sandwarp.physics.render import SATURATION
     from sandwarp.physics.wipes import WipeRemoval
 
     class Solver:  # the arrays ``WipeRemoval.apply`` reads from a solver
-        def __init__(self, positions):
-            self.device, self.capacity = device, len(positions)
-            self.x = wp.array(positions.astype(np.float32), dtype=wp.vec3, device=device)
-            self.vol = wp.ones(len(positions), dtype=float, device=device)
-            self.n_active_dev = wp.array([len(positions)], dtype=wp.int32, device=device)
+        def __init__(self, n):
+            self.device, self.capacity = device, n
+            self.vol = wp.ones(n, dtype=float, device=device)
+            self.n_active_dev = wp.array([n], dtype=wp.int32, device=device)
 
-    b, c = np.array([1.0, 0.9, 0.8]), np.array([0.8, 0.8, 0.7])
-    wipe = Strokes.from_curves([[[4.0, 4.0]]], (40.0, 40.0), 0.5, 8, 8, kind=1, background=b, absorption=c)
-    rng = np.random.default_rng(0)
-    n = 40_000
-    positions = np.concatenate([rng.uniform(3.9, 4.1, (n, 2)), np.zeros((n, 1))], axis=1) * 1e-3  # 1 mm a px
-    g = 0.5 * (np.exp(-0.5 * 0.0) - np.exp(-4.5)) / (1 - np.exp(-4.5))  # the kernel's density at its centre
-
-    def tau(density):
-        colour = np.maximum(np.maximum(b - c * density, 0.0), SATURATION * b)
-        return float(np.mean(-np.log(colour / b)))
-
-    for d, expected in ((0.8, tau(0.8 - g) / tau(0.8)), (0.3, 0.0), (3.0, 1.0)):
-        solver = Solver(positions)
-        removal = WipeRemoval(wipe, np.array([[0.0, 1.0]]), np.full((8, 8), d, np.float32), 1e-3, seed=1)
-        assert removal.stop_times(0.0, 2.0) == [1.0]
-        removal.apply(solver, 0.0, 1.0, 0)
-        kept = float(np.mean(solver.vol.numpy() > 0))
-        assert abs(kept - expected) < 0.01, (d, kept, expected)
-        assert removal.removed == n - int(np.sum(solver.vol.numpy() > 0))
+    wipe = Strokes.from_curves([[[2.0, 4.0], [4.0, 4.0], [6.0, 4.0]]], (1.0, 1.0), 1.0, 8, 8, kind=1)
+    removal = WipeRemoval(wipe, np.array([[0.0, 3.0]]), np.array([-1, 0, 1, 2, 2, 0], np.int32))
+    assert removal.stop_times(0.0, 3.0) == [1.0, 2.0, 3.0]  # the finger passes kernel k at (k + 1)/3 of 3 s
+    solver = Solver(6)
+    removal.apply(solver, 0.0, 1.0, 0)
+    np.testing.assert_array_equal(solver.vol.numpy(), [1, 0, 1, 1, 1, 0])
+    saved = removal.state()
+    removal.apply(solver, 1.0, 3.0, 0)
+    np.testing.assert_array_equal(solver.vol.numpy(), [1, 0, 0, 0, 0, 0])
+    assert removal.removed == 5
+    removal.set_state(saved)
+    assert removal.removed == 2 and removal.done == 1

@@ -4,7 +4,7 @@ The strokes are lifted (``lift.lift_strokes``) and every particle gets a release
 drawing rank r (of n) is poured during [T·r/n, T·r/n + w], its kernels one after another along
 the curve (kernel k of K at the fraction k/K of the window), T the pouring time and w a stroke's
 window.  Until its release a particle waits, inactive, ``pour_height`` above the place it was
-lifted to; at its release it falls from rest onto the table or the sand already there, and the
+lifted to; at its release it falls, leaving at ``RELEASE_SPEED``, onto the table or the sand already there, and the
 MPM solver lets it bounce, slide and pile.  Wipe strokes (``kind`` 1) lay no sand: once the last
 sand has landed they run one after another in drawing order as a finger moving at
 ``wipes.FINGER_SPEED`` along each path and lifting the sand off the glass where the 2D wipe
@@ -28,7 +28,12 @@ Sleeping sand: a particle whose gathered velocity is below v_s = ``SLEEP_FRACTIO
 of what gravity alone adds in one step (dt the CFL step at the impact speed √(2 g h) of the pour
 height h), is held still for that step (the solver's freeze, with no contacts), so sand at rest
 skips the plasticity update.  Sand in free fall gains g·dt a step and stays awake, and so does
-sand pushed by a net force above ``SLEEP_FRACTION`` · g.  Sand within about a cell of the table
+sand pushed by a net force above ``SLEEP_FRACTION`` · g.  Sleeping sand wakes only when pushed harder,
+by a net force above ``WAKE_FRACTION`` · g (its gathered velocity above that share of g·dt): static
+friction holds what sliding friction brought to rest, so the sand beside a wiped line stays where it
+lies instead of creeping into the line a cell at a time (the grid's cell is wider than the sand is
+thick, and a wall of sand one cell high is no wall at all on it).  Sand landing on it pushes far
+harder and wakes it.  Sand within about a cell of the table
 or of sleeping sand gathers part of its velocity from their still nodes and may sleep there
 instead of creeping down the rest of that cell (the grid rests sand about a cell above the table
 anyway); the top-down frames do not see heights.
@@ -51,10 +56,9 @@ from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
 from sandwarp.physics.runner import Controls, EditRunner, Releases
 from sandwarp.physics.solver import MPMSolver
-from sandwarp.physics.wipes import WipeRemoval, wipe_windows
-from sandwarp.render import render_density
+from sandwarp.physics.wipes import WipeRemoval, plan_wipe_removal, wipe_windows
 from sandwarp.progress import progress_bar
-from sandwarp.strokes import DEPOSIT, Strokes
+from sandwarp.strokes import Strokes
 from sandwarp.video import output_size
 
 CONTROL_DT = 0.005  # s between releases of waiting sand (a few CUDA-graph launches at fine grids)
@@ -63,6 +67,8 @@ MAX_PARTICLES = {"cpu": 20_000, "cuda": 1_000_000}  # default budget cap per dev
 CELL_PIXELS = 1.5  # the grid cell is at least this many video pixels
 HEADROOM_CELLS = 2  # grid cells above the top of the waiting sand
 SLEEP_FRACTION = 0.5  # sleeping threshold, as a fraction of one step's gravity impulse g·dt
+WAKE_FRACTION = 2.0  # the threshold that wakes sleeping sand, the same way
+RELEASE_SPEED = 0.05  # m/s, downward: the sand leaving the artist's fingers
 POUR_SECONDS = {"cpu": 0.25, "cuda": 1.0}  # default pouring time, s
 SETTLE_SECONDS = {"cpu": 0.1, "cuda": 0.2}  # default settling time after the last stroke, s
 
@@ -135,7 +141,9 @@ def _waiting(particles: Particles, order: np.ndarray, pour_height: float, domain
     """The particles in release ``order``, lifted by ``pour_height``, on the pour grid."""
     positions = particles.positions[order].copy()
     positions[:, 2] += pour_height
-    return replace(particles, positions=positions, velocities=particles.velocities[order],
+    velocities = np.zeros_like(particles.velocities)
+    velocities[:, 2] = -RELEASE_SPEED
+    return replace(particles, positions=positions, velocities=velocities,
                    volumes=particles.volumes[order], stroke=particles.stroke[order],
                    gaussian=particles.gaussian[order], extinction=particles.extinction[order], domain=domain)
 
@@ -189,19 +197,20 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     waiting = _waiting(lifted, order, pour_height, domain)
     solver = MPMSolver(waiting, config, device, active=0)
     sleep = sleep_speed(domain, lifted, config, pour_height)
+    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     view = TopView(waiting.extinction, lifted.domain.image_size, lifted.domain.world_per_pixel, waiting.background,
-                   device, footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel))
+                   device, sigma)
     resize = size is not None and frame_size != tuple(lifted.domain.image_size)
     poured = float(times[-1]) if times.size else 0.0
     wiping = strokes.n_wipes > 0
     wipe_begin = poured + math.sqrt(2.0 * pour_height / config.gravity)  # the last sand has landed
     windows = wipe_windows(strokes, wipe_begin, domain.world_per_pixel)
     total = (float(windows[:, 1].max()) if wiping else poured) + settle_seconds
-    solver.set_freeze(sleep > 0.0, 0.0, sleep)
+    solver.set_freeze(sleep > 0.0, 0.0, sleep, sleep * WAKE_FRACTION / SLEEP_FRACTION)
     control = Releases(times, CONTROL_DT, until=total)
     if wiping:
-        deposits = render_density(strokes, device, subset=np.flatnonzero(strokes.kind == DEPOSIT))
-        control = Controls(control, WipeRemoval(strokes, windows, deposits, domain.world_per_pixel, seed + 2))
+        lifted_by = plan_wipe_removal(strokes, lifted, sigma, device, seed + 2)[order]
+        control = Controls(control, WipeRemoval(strokes, windows, lifted_by))
     stats.particles, stats.grid, stats.dx_m = lifted.count, tuple(domain.resolution), domain.dx
     stats.sleep_speed_m_s, stats.simulated_s = sleep, total
     stats.lifted_height_m = float(lifted.positions[:, 2].mean())

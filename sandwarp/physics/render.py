@@ -61,6 +61,21 @@ def column_maps(positions: np.ndarray, volumes: np.ndarray, extinction: np.ndarr
     return thickness.numpy(), depth.numpy()
 
 
+def gather_at_particles(positions: np.ndarray, image: np.ndarray, world_per_pixel: float, sigma: float,
+                        device: str = "cpu") -> np.ndarray:
+    """(M,) float32 mean of an (H, W) image over each particle's footprint (σ px), weighted as the splat
+    spreads the particle (its adjoint); particles at (M, 3) m."""
+    init_warp()
+    n = int(positions.shape[0])
+    out = wp.zeros(n, dtype=float, device=device)
+    if n:
+        wp.launch(sand_render.gather_footprint, dim=n, device=device,
+                  inputs=[wp.array(np.ascontiguousarray(positions, np.float32), dtype=wp.vec3, device=device), n,
+                          float(world_per_pixel), float(sigma),
+                          wp.array(np.ascontiguousarray(image, np.float32), dtype=float, device=device), out])
+    return out.numpy()
+
+
 class TopView:
     """Top-down Beer–Lambert frames of particles that live on the device (a solver's arrays).
 

@@ -163,14 +163,18 @@ class MPMSolver:
         self.contact_velocity.assign(vel)
         self.contact_params.assign(params)
 
-    def set_freeze(self, active: bool, safe_radius: float = 0.0, speed_threshold: float = 0.0) -> None:
-        """Freeze slow particles farther than ``safe_radius`` (m) from every contact (speed in m/s).
+    def set_freeze(self, active: bool, safe_radius: float = 0.0, speed_threshold: float = 0.0,
+                   wake_threshold: float | None = None) -> None:
+        """Freeze slow particles farther than ``safe_radius`` (m) from every contact: those slower than
+        ``speed_threshold`` (m/s), or than ``wake_threshold`` (default: the same) when held still already.
 
         Written into the device array ``freeze`` (as ``set_contacts`` writes ``contact_params``), so
         a captured graph reads the new values at its next replay."""
         freeze = sand_tools.FreezeParams()
         freeze.active = int(bool(active))
         freeze.safe_radius, freeze.speed_threshold = float(safe_radius), float(speed_threshold)
+        freeze.wake_threshold = max(float(speed_threshold if wake_threshold is None else wake_threshold),
+                                    freeze.speed_threshold)
         self.freeze.assign([freeze])
 
     def emit_pour(self, head0, head1, span: float, radius: float, speed0: float, count: int,

@@ -25,14 +25,18 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels import wipe as wipe_kernels
 from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, parse_edits
 from sandwarp.physics.runner import Control
+from sandwarp.colour import composite
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.physics.render import SATURATION
-from sandwarp.strokes import WIPE, Strokes
+from sandwarp.physics.render import SATURATION, column_maps, gather_at_particles
+from sandwarp.render import render_density
+from sandwarp.strokes import DEPOSIT, WIPE, Strokes
 from sandwarp.warp_bridge import init_warp
 
 HALF_REMOVAL = math.sqrt(2.0 * math.log(2.0))  # G(q) = ½ at r = this · σ
 MIN_RADIUS_CELLS = 1.0
 FINGER_SPEED = 1.5  # m/s
+REMOVAL_ITERATIONS = 6  # Richardson–Lucy steps of the removal plan
+KEEP_TOLERANCE = 1e-3  # keep probabilities this close to 1 are 1 (float rounding of the top view)
 
 
 def wipes_in_order(strokes: Strokes) -> np.ndarray:
@@ -85,48 +89,92 @@ def lifted_wipes(particles: Particles) -> list[Action]:
     return parse_edits(data, particles.domain.image_size) if data is not None else []
 
 
+def finger_kernels(strokes: Strokes) -> np.ndarray:
+    """(K,) ids of the wipe kernels in the order the finger passes them: the wipes in drawing order,
+    each along its curve."""
+    return strokes.points_of(wipes_in_order(strokes))
+
+
+def keep_ratio(strokes: Strokes, device: str = "cpu") -> np.ndarray:
+    """(H, W) share τ(S)/τ(D) of the deposits' optical depth the wiped picture keeps (1 where D lays
+    nothing): D the deposits' 2D density, S = max(D − W, 0) the wiped one, τ(S) the RGB mean of
+    −ln(max(C(S), ``render.SATURATION``·b)/b) with the 2D colour C (``sandwarp.colour``)."""
+    background = strokes.background.astype(np.float64)
+
+    def tau(density):
+        rgb = composite(density.astype(np.float64), background, strokes.absorption.astype(np.float64))
+        return -np.log(np.maximum(rgb, SATURATION * background) / background).mean(axis=-1)
+
+    before = tau(render_density(strokes, device, subset=np.flatnonzero(strokes.kind == DEPOSIT)))
+    after = tau(render_density(strokes, device))
+    return np.where(before > 0.0, np.minimum(after / np.maximum(before, 1e-30), 1.0), 1.0)
+
+
+def plan_wipe_removal(strokes: Strokes, particles: Particles, sigma: float, device: str = "cpu",
+                      seed: int = 0) -> np.ndarray:
+    """(M,) int32: for each particle, the finger-order index (into ``finger_kernels``) of the wipe kernel
+    that lifts it off the glass, −1 for sand the wipes leave.
+
+    The particles' top view (``render.column_maps``, footprint σ px) must go from the deposits'
+    picture to the wiped one: its optical depth R(x) (RGB mean) to t(x)·R(x), t = ``keep_ratio``.
+    Each particle gets a keep probability k_p, first the footprint mean of t, then
+    ``REMOVAL_ITERATIONS`` Richardson–Lucy steps k_p ← min(1, k_p · Σ_x W_p(x) t(x)R(x) / R_k(x)),
+    W_p its normalised footprint and R_k the top view of the volumes k·V.  They take the part of the
+    sand near a light line whose footprint reaches into it, which a rule at the particle's centre
+    leaves and the blur of the footprint shows as a dark haze over the line.  A particle is then
+    lifted off with probability 1 − k_p (k_p within ``KEEP_TOLERANCE`` of 1: kept), by the wipe
+    kernel nearest to it (in the kernel's own metric, ``kernels.wipe.nearest_kernel``).
+    """
+    by = np.full(particles.count, -1, np.int32)
+    kernels = finger_kernels(strokes)
+    if particles.count == 0 or kernels.size == 0:
+        return by
+    size, wpp = particles.domain.image_size, particles.domain.world_per_pixel
+    ratio = keep_ratio(strokes, device).astype(np.float32)
+    optical = lambda volumes: column_maps(particles.positions, volumes, particles.extinction, size, wpp,  # noqa: E731
+                                          device, sigma)[1].mean(axis=-1)
+    goal = ratio * optical(particles.volumes)
+    keep = gather_at_particles(particles.positions, ratio, wpp, sigma, device)
+    for _ in range(REMOVAL_ITERATIONS):
+        now = optical(particles.volumes * keep)
+        correction = np.where(now > 1e-12, goal / np.maximum(now, 1e-12), 1.0).astype(np.float32)
+        keep = np.minimum(keep * gather_at_particles(particles.positions, correction, wpp, sigma, device), 1.0)
+    keep = np.where(keep >= 1.0 - KEEP_TOLERANCE, 1.0, keep)
+    lifted = np.flatnonzero(np.random.default_rng(seed).random(particles.count) >= keep)
+    if lifted.size:
+        init_warp()
+        nearest = wp.zeros(lifted.size, dtype=wp.int32, device=device)
+        px = np.ascontiguousarray(particles.positions[lifted, :2] / wpp, np.float32)
+        stroke = strokes.point_stroke[kernels]
+        wp.launch(wipe_kernels.nearest_kernel, dim=lifted.size, device=device,
+                  inputs=[wp.array(px, dtype=wp.vec2, device=device),
+                          wp.array(np.ascontiguousarray(strokes.means[kernels], np.float32), dtype=wp.vec2, device=device),
+                          wp.array(np.ascontiguousarray(strokes.angles[kernels], np.float32), dtype=float, device=device),
+                          wp.array(np.ascontiguousarray(strokes.scales[stroke], np.float32), dtype=wp.vec2, device=device),
+                          nearest])
+        by[lifted] = nearest.numpy()
+    return by
+
+
 class WipeRemoval(Control):
     """Wipes in the drawing process as a finger lifting the sand off the glass along its path.
 
-    Kernel k of a wipe's K acts when the finger passes it, at start + (k+1)/K · duration of the
-    wipe's window, in one launch of ``kernels.wipe.remove_under_wipes`` per stop on the solver's
-    device (the particle volumes never leave it).  The sand a pixel keeps is chosen so its top
-    view keeps the 2D colour: the 2D model is linear in the density, C(S) = max(b − c·S, 0), the render Beer–Lambert in the column,
-    C = b·exp(−τ) with τ ∝ the sand left, and the lift calibrated the particles' κ so that the
-    deposits' column shows C(D) (``lift.calibrated_extinction``).  So after the wipe kernels up to k
-    the column must keep the share τ(S_k)/τ(D) of its sand, τ(x) = mean over RGB of
-    −ln(max(C(x), ``render.SATURATION``·b)/b) and S_k = max(D − W_k, 0), W_k the 2D density of those
-    kernels (``strokes.py``).  Kernel k therefore removes (volume set to 0) each particle still
-    there at x with probability 1 − τ(S_k(x))/τ(S_{k−1}(x)): D is the deposits' 2D density at x and
-    w_k = α G(q_k(x)) the kernel's, S_k = max(S_{k−1} − w_k, 0).  Where the 2D sand stays black
-    (S_k beyond full density) the column keeps all its sand; where S_k = 0 it keeps none.
+    Kernel k of a wipe's K is passed at start + (k+1)/K · duration of the wipe's window; then the
+    particles that ``plan_wipe_removal`` gave to it lose their sand (volume 0), in one launch of
+    ``kernels.wipe.lift_off`` per stop on the solver's device (the volumes never leave it).
 
     Args:
         strokes: the strokes (image px); windows: (N, 2) (start, end) s of every wipe stroke.
-        deposit_density: (H, W) D at the strokes' size (its colour model: ``strokes.background``,
-            ``strokes.absorption``).
-        world_per_pixel: m per image px.
-        seed: the removal draws.
+        lifted_by: (capacity,) int32, per particle slot of the solver, the finger-order index of the
+            kernel that lifts it (−1: never).
     """
 
-    def __init__(self, strokes: Strokes, windows: np.ndarray, deposit_density: np.ndarray,
-                 world_per_pixel: float, seed: int = 0):
-        kernel = strokes.points_of(np.flatnonzero(strokes.kind == WIPE))
-        stroke = strokes.point_stroke[kernel]
-        along = (kernel - strokes.offsets[stroke] + 1) / strokes.counts[stroke]  # (k+1)/K
-        times = windows[stroke, 0] + along * (windows[stroke, 1] - windows[stroke, 0])
-        by_time = np.lexsort((stroke, kernel, times))  # time, then kernel: the order the finger passes them
-        self.times, kernel, stroke = times[by_time], kernel[by_time], stroke[by_time]
-        self.tables = {"means": strokes.means[kernel].reshape(-1, 2), "angles": strokes.angles[kernel],
-                       "scales": strokes.scales[stroke].reshape(-1, 2), "opacity": strokes.opacity[stroke]}
-        self.deposit = np.ascontiguousarray(deposit_density, dtype=np.float32)
-        init_warp()
-        self.colour = wipe_kernels.ColourModel()
-        self.colour.background = wp.vec3(*(float(v) for v in strokes.background))
-        self.colour.absorption = wp.vec3(*(float(v) for v in strokes.absorption))
-        self.colour.saturation = float(SATURATION)
-        self.wpp = float(world_per_pixel)
-        self.seed = int(seed)
+    def __init__(self, strokes: Strokes, windows: np.ndarray, lifted_by: np.ndarray):
+        kernels = finger_kernels(strokes)
+        stroke = strokes.point_stroke[kernels]
+        along = (kernels - strokes.offsets[stroke] + 1) / strokes.counts[stroke]  # (k+1)/K
+        self.times = windows[stroke, 0] + along * (windows[stroke, 1] - windows[stroke, 0])  # increasing
+        self.lifted_by = np.ascontiguousarray(lifted_by, np.int32)
         self.done = 0
         self.device_arrays: dict | None = None  # made on the solver's device at the first stop
 
@@ -136,13 +184,13 @@ class WipeRemoval(Control):
 
     def _arrays(self, solver) -> dict:
         if self.device_arrays is None:
-            dev = solver.device
-            types = {"means": wp.vec2, "angles": float, "scales": wp.vec2, "opacity": float}
-            self.device_arrays = {k: wp.array(np.ascontiguousarray(v, np.float32), dtype=types[k], device=dev)
-                                  for k, v in self.tables.items()}
-            self.device_arrays["deposit"] = wp.array(self.deposit, dtype=float, device=dev)
-            self.device_arrays["wiped"] = wp.zeros(solver.capacity, dtype=float, device=dev)
-            self.device_arrays["removed"] = wp.zeros(1, dtype=wp.int32, device=dev)
+            if self.lifted_by.shape[0] > solver.capacity:
+                raise SandwarpError("wipe removal: more planned particles than the solver holds")
+            by = np.full(solver.capacity, -1, np.int32)
+            by[:self.lifted_by.shape[0]] = self.lifted_by
+            init_warp()
+            self.device_arrays = {"lifted_by": wp.array(by, dtype=wp.int32, device=solver.device),
+                                  "removed": wp.zeros(1, dtype=wp.int32, device=solver.device)}
         return self.device_arrays
 
     def apply(self, solver, t0: float, t1: float, seed: int) -> None:
@@ -150,10 +198,8 @@ class WipeRemoval(Control):
         if end <= self.done:
             return
         a = self._arrays(solver)
-        wp.launch(wipe_kernels.remove_under_wipes, dim=solver.capacity, device=solver.device,
-                  inputs=[solver.x, solver.vol, solver.n_active_dev, a["deposit"], a["wiped"], a["means"], a["angles"],
-                          a["scales"], a["opacity"], self.done, end, self.wpp, self.colour,
-                          self.seed * 1_000_003 + self.done, a["removed"]])
+        wp.launch(wipe_kernels.lift_off, dim=solver.capacity, device=solver.device,
+                  inputs=[solver.vol, solver.n_active_dev, a["lifted_by"], self.done, end, a["removed"]])
         self.done = end
 
     @property
@@ -162,17 +208,9 @@ class WipeRemoval(Control):
         return 0 if self.device_arrays is None else int(self.device_arrays["removed"].numpy()[0])
 
     def state(self) -> object:
-        if self.device_arrays is None:
-            return (self.done, None, 0)
-        return (self.done, self.device_arrays["wiped"].numpy().copy(), self.removed)
+        return (self.done, self.removed)
 
     def set_state(self, state: object) -> None:
-        self.done, wiped, removed = state
+        self.done, removed = state
         if self.device_arrays is not None:
-            if wiped is None:
-                self.device_arrays["wiped"].zero_()
-            else:
-                self.device_arrays["wiped"].assign(wiped)
             self.device_arrays["removed"].assign(np.array([removed], np.int32))
-        elif wiped is not None:
-            raise SandwarpError("wipe removal: a state with wiped sand needs the solver it came from")
