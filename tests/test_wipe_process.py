@@ -156,6 +156,16 @@ def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines
     v = (-np.sin(th) * r[..., 0] + np.cos(th) * r[..., 1]) / sc[:, 1]
     q = u * u + v * v
     np.testing.assert_allclose(q[np.arange(len(q)), plan[lifted]], q.min(axis=1), rtol=1e-4, atol=1e-4)
+    # recoloured for the wipes: the staying sand shows the wiped picture, all of it the deposits'
+    from sandwarp.physics.lift import wiped_extinction
+
+    recoloured = replace(p, extinction=wiped_extinction(s, p, lifted, sigma, device))
+    from sandwarp.render import render_strokes
+
+    deposits_picture = render_strokes(s, subset=np.flatnonzero(s.kind == 0))
+    assert psnr(render_top(recoloured, device, sigma), deposits_picture) > 30.0
+    kept = replace(recoloured, volumes=np.where(lifted, 0.0, p.volumes).astype(np.float32))
+    assert psnr(render_top(kept, device, sigma), picture) > psnr(top, picture) + 0.5
     line_y = np.array([12.0, 24.0, 36.0])
     far = np.min(np.abs(p.positions[:, 1:2] / p.domain.world_per_pixel - line_y), axis=1) > 3.0 + 3.0 * sigma
     assert np.all(plan[far] == -1)  # sand out of reach of every wipe stays

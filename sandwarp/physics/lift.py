@@ -118,19 +118,23 @@ def _bilinear(image: np.ndarray, xy_px: np.ndarray) -> np.ndarray:
             + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1]))
 
 
-def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.ndarray, world_per_pixel: float,
-                          device: str = "cpu", sigma: float | None = None) -> np.ndarray:
-    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) so their Beer–Lambert render matches the 2D render
-    of the deposits (the sand laid; wipes act on the sand later, as tool passes)."""
-    deposits = np.flatnonzero(strokes.kind == DEPOSIT)
-    target = density_to_rgb(render_density(strokes, device, subset=deposits), strokes).astype(np.float64)
-    b = strokes.background.astype(np.float64).reshape(1, 1, 3)
-    tau = -np.log(np.maximum(target, SATURATION * b) / np.maximum(b, 1e-12))
-    size = (strokes.height, strokes.width)
+def optical_depth_of(rgb: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """(H, W, 3) optical depth τ = −ln(max(C, ε·b)/b) of an (H, W, 3) picture on the table colour b
+    (ε = ``render.SATURATION``: where the picture is black the top view is half an 8-bit level above)."""
+    b = np.asarray(background, np.float64).reshape(1, 1, 3)
+    return -np.log(np.maximum(np.asarray(rgb, np.float64), SATURATION * b) / np.maximum(b, 1e-12))
+
+
+def calibrate_extinction(optical_depth: np.ndarray, positions: np.ndarray, volumes: np.ndarray,
+                         world_per_pixel: float, device: str = "cpu", sigma: float | None = None) -> np.ndarray:
+    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) whose Beer–Lambert top view has the (H, W, 3)
+    ``optical_depth`` (see the module's rule: κ = τ*/D at each particle, then ``CALIBRATION_STEPS``
+    bounded multiplicative corrections)."""
+    size = optical_depth.shape[:2]
     if sigma is None:
         sigma = footprint_sigma(positions, size, world_per_pixel)
     xy_px = positions[:, :2].astype(np.float64) / world_per_pixel
-    wanted = np.stack([_bilinear(tau[..., ch], xy_px) for ch in range(3)], axis=1)
+    wanted = np.stack([_bilinear(optical_depth[..., ch], xy_px) for ch in range(3)], axis=1)
     column, _ = column_maps(positions, volumes, np.zeros((len(volumes), 3)), size, world_per_pixel, device, sigma)
     first = wanted / np.maximum(_bilinear(column.astype(np.float64), xy_px), 1e-12)[:, None]
     kappa = first
@@ -141,6 +145,38 @@ def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.n
         factor = np.where(got > 1e-9, wanted / np.maximum(got, 1e-9), 1.0)
         kappa = np.clip(kappa * np.clip(factor, lo, hi), first * lo, first * hi)
     return kappa
+
+
+def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.ndarray, world_per_pixel: float,
+                          device: str = "cpu", sigma: float | None = None) -> np.ndarray:
+    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) so their Beer–Lambert render matches the 2D render
+    of the deposits (the sand laid; wipes act on the sand later, as tool passes)."""
+    deposits = np.flatnonzero(strokes.kind == DEPOSIT)
+    target = density_to_rgb(render_density(strokes, device, subset=deposits), strokes)
+    return calibrate_extinction(optical_depth_of(target, strokes.background), positions, volumes, world_per_pixel,
+                                device, sigma)
+
+
+def wiped_extinction(strokes: Strokes, particles: Particles, lifted: np.ndarray, sigma: float,
+                     device: str = "cpu") -> np.ndarray:
+    """(M, 3) κ (1/m) of lifted sand of which the wipes will take the particles ``lifted`` ((M,) bool):
+    the sand that stays is calibrated to the wiped 2D picture, the sand the wipes take to the rest of
+    the deposits' picture (the optical depth the staying sand leaves to it, where positive), so the
+    top view shows the deposits before the wipes and the wiped picture after them, both to the
+    calibration's accuracy rather than the removal's."""
+    size, wpp = particles.domain.image_size, particles.domain.world_per_pixel
+    deposits = optical_depth_of(density_to_rgb(render_density(strokes, device, subset=np.flatnonzero(
+        strokes.kind == DEPOSIT)), strokes), strokes.background)
+    wiped = optical_depth_of(density_to_rgb(render_density(strokes, device), strokes), strokes.background)
+    kappa = particles.extinction.astype(np.float64).copy()
+    stay = ~np.asarray(lifted, bool)
+    if stay.any():
+        kappa[stay] = calibrate_extinction(wiped, particles.positions[stay], particles.volumes[stay], wpp, device, sigma)
+    if (~stay).any():
+        _, left = column_maps(particles.positions[stay], particles.volumes[stay], kappa[stay], size, wpp, device, sigma)
+        kappa[~stay] = calibrate_extinction(np.maximum(deposits - left, 0.0), particles.positions[~stay],
+                                            particles.volumes[~stay], wpp, device, sigma)
+    return kappa.astype(np.float32)
 
 
 def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_width: float = 0.3,

@@ -4,15 +4,18 @@ The strokes are lifted (``lift.lift_strokes``) and every particle gets a release
 drawing rank r (of n) is poured during [T·r/n, T·r/n + w], its kernels one after another along
 the curve (kernel k of K at the fraction k/K of the window), T the pouring time and w a stroke's
 window.  Until its release a particle waits, inactive, ``pour_height`` above the place it was
-lifted to; at its release it falls, leaving at ``RELEASE_SPEED``, onto the table or the sand already there, and the
-MPM solver lets it bounce, slide and pile.  Wipe strokes (``kind`` 1) lay no sand: once the last
-sand has landed they run one after another in drawing order as a finger moving at
-``wipes.FINGER_SPEED`` along each path and lifting the sand off the glass where the 2D wipe
-removes it (``wipes.WipeRemoval``; each wipe comes after every deposit, as the 2D model has it).  Then the sand settles for ``settle_seconds``.  Frames are top-down Beer–Lambert renders, evenly spaced in simulated time
-from the empty table to the settled sand, whose last frame still reads as the picture.  They are
-drawn at the strokes' size, where the sand's colour is calibrated (``lift.calibrated_extinction``;
-a pixel's Beer–Lambert colour is not the mean of its sub-pixels', and the footprint rule is fitted
-there), and resized to the video's size.
+lifted to; at its release it falls, leaving at ``RELEASE_SPEED``, onto the table or the sand
+already there, and the MPM solver lets it bounce, slide and pile.  Wipe strokes (``kind`` 1) lay
+no sand: once the last sand has landed they run one after another in drawing order as a finger
+moving at ``wipes.FINGER_SPEED`` along each path, lifting off the glass the sand that
+``wipes.plan_wipe_removal`` gave to each kernel it passes (``wipes.WipeRemoval``; each wipe comes
+after every deposit, as the 2D model has it).  Then the sand settles for ``settle_seconds``.
+Frames are top-down Beer–Lambert renders, evenly spaced in simulated time from the empty table to
+the settled sand, whose last frame still reads as the picture.  They are drawn at the strokes'
+size, where the sand's colour is calibrated (``lift.calibrated_extinction``, and with wipes
+``lift.wiped_extinction``: the sand that stays to the wiped picture, the sand the wipes take to the
+rest of the deposits'; a pixel's Beer–Lambert colour is not the mean of its sub-pixels', and the
+footprint rule is fitted there), and resized to the video's size.
 
 Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pixel):
 
@@ -50,7 +53,7 @@ import numpy as np
 
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.lift import lift_strokes
+from sandwarp.physics.lift import lift_strokes, wiped_extinction
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
@@ -189,6 +192,11 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     clock = time.perf_counter()
     lifted = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
                           device=device)
+    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
+    wiping = strokes.n_wipes > 0
+    if wiping:
+        lifted_by = plan_wipe_removal(strokes, lifted, sigma, device, seed + 2)
+        lifted = replace(lifted, extinction=wiped_extinction(strokes, lifted, lifted_by >= 0, sigma, device))
     rng = np.random.default_rng(seed + 1)
     times = release_times(strokes, lifted, pour_seconds, rng)
     order = np.argsort(times, kind="stable")
@@ -197,20 +205,17 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     waiting = _waiting(lifted, order, pour_height, domain)
     solver = MPMSolver(waiting, config, device, active=0)
     sleep = sleep_speed(domain, lifted, config, pour_height)
-    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     view = TopView(waiting.extinction, lifted.domain.image_size, lifted.domain.world_per_pixel, waiting.background,
                    device, sigma)
     resize = size is not None and frame_size != tuple(lifted.domain.image_size)
     poured = float(times[-1]) if times.size else 0.0
-    wiping = strokes.n_wipes > 0
     wipe_begin = poured + math.sqrt(2.0 * pour_height / config.gravity)  # the last sand has landed
     windows = wipe_windows(strokes, wipe_begin, domain.world_per_pixel)
     total = (float(windows[:, 1].max()) if wiping else poured) + settle_seconds
     solver.set_freeze(sleep > 0.0, 0.0, sleep, sleep * WAKE_FRACTION / SLEEP_FRACTION)
     control = Releases(times, CONTROL_DT, until=total)
     if wiping:
-        lifted_by = plan_wipe_removal(strokes, lifted, sigma, device, seed + 2)[order]
-        control = Controls(control, WipeRemoval(strokes, windows, lifted_by))
+        control = Controls(control, WipeRemoval(strokes, windows, lifted_by[order]))
     stats.particles, stats.grid, stats.dx_m = lifted.count, tuple(domain.resolution), domain.dx
     stats.sleep_speed_m_s, stats.simulated_s = sleep, total
     stats.lifted_height_m = float(lifted.positions[:, 2].mean())

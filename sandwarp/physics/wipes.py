@@ -11,7 +11,9 @@ the wipes one after another in drawing order.
 
 ``lift`` keeps the wipes as edits: the particles' ``meta["wipes"]`` holds them as a
 ``sandwarp.edits/1`` object starting at t = 0, which ``simulate`` (the CLI) runs before the
-user's edits (``lifted_wipes``).
+user's edits (``lifted_wipes``).  In the drawing process (``pour_process``) the finger lifts the sand
+off the glass instead (``plan_wipe_removal``, ``WipeRemoval``), so its last frame is the fitted
+picture.
 """
 
 from __future__ import annotations
