@@ -1,11 +1,12 @@
-"""The GPU's grouped particle-to-grid scatter (``p2g_grouped`` after ``cell_keys`` + a sort) gives the
-same grid as the one-particle-a-thread ``p2g``, and the solver takes the same steps with either."""
+"""The GPU's grouped particle-to-grid scatter (``p2g_grouped`` after ``cell_keys`` + a sort) and its
+shared-memory block scatter (``p2g_blocks`` after ``block_keys`` + a sort) give the same grid as the
+one-particle-a-thread ``p2g``, and the solver takes the same steps with each."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from sandwarp.kernels import mpm
+from sandwarp.kernels import mpm, p2g_blocks
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
@@ -37,6 +38,17 @@ def scatter(device, dom: Domain, sand: dict, group: int, n_active: int):
               wp.vec3(*dom.origin), float(dom.dx), grid_mv, grid_m]
     if group == 0:
         wp.launch(mpm.p2g, dim=count, device=device, inputs=common)
+    elif group == "blocks":
+        nx, ny, nz = dom.resolution
+        keys = wp.zeros(2 * count, dtype=wp.int32, device=device)
+        order = wp.zeros(2 * count, dtype=wp.int32, device=device)
+        b = int(p2g_blocks.BLOCK)
+        wp.launch(p2g_blocks.block_keys, dim=n_active, device=device,
+                  inputs=[arr["x"], wp.vec3(*dom.origin), float(dom.dx), -(-ny // b), -(-nz // b), keys, order])
+        wp.utils.radix_sort_pairs(keys, order, n_active)
+        size = 1 if device == "cpu" else 64
+        wp.launch_tiled(p2g_blocks.p2g_blocks, dim=[-(-count // size)], device=device, block_dim=size,
+                        inputs=[order, *common])
     else:
         nx, ny, nz = dom.resolution
         keys = wp.zeros(2 * count, dtype=wp.int32, device=device)
@@ -48,7 +60,7 @@ def scatter(device, dom: Domain, sand: dict, group: int, n_active: int):
     return grid_mv.numpy(), grid_m.numpy()
 
 
-@pytest.mark.parametrize("group", [1, 8, 33])
+@pytest.mark.parametrize("group", [1, 8, 33, "blocks"])
 def test_grouped_scatter_equals_one_particle_a_thread(device, rng, group):
     dom = Domain.around_canvas((12, 10), 0.004, 0.004, 0.03)
     sand = random_sand(rng, 3000, dom)
@@ -61,7 +73,8 @@ def test_grouped_scatter_equals_one_particle_a_thread(device, rng, group):
 
 
 @pytest.mark.skipif("cuda:0" not in __import__("conftest").DEVICES, reason="needs a CUDA GPU")
-def test_solver_steps_the_same_with_grouped_and_plain_scatter():
+@pytest.mark.parametrize("config", [SimConfig(scatter_group=8), SimConfig(shared_scatter=True)])
+def test_solver_steps_the_same_with_grouped_and_plain_scatter(config):
     dom = Domain.around_canvas((16, 16), 0.005, 0.005, 0.05)
     side = np.linspace(0.03, 0.05, 12, dtype=np.float32)
     x = np.stack(np.meshgrid(side, side, side - 0.025, indexing="ij"), -1).reshape(-1, 3)
@@ -70,8 +83,8 @@ def test_solver_steps_the_same_with_grouped_and_plain_scatter():
                   stroke=np.full(m, -1, np.int32), gaussian=np.full(m, -1, np.int32),
                   extinction=np.ones((m, 3), np.float32), domain=dom, material=SandMaterial())
     out = []
-    for group in (0, 8):
-        sol = MPMSolver(p, SimConfig(scatter_group=group), "cuda:0")
+    for cfg in (SimConfig(), config):
+        sol = MPMSolver(p, cfg, "cuda:0")
         sol.advance(0.05)
         out.append((sol.positions(), sol.steps))
     assert out[0][1] == out[1][1]

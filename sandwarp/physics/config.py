@@ -41,6 +41,10 @@ class SimConfig:
             (``kernels.mpm.p2g_grouped``); ≤ 1 scatters one particle a thread (``p2g``, as on the CPU).
             Default 0: on an H100 (CUDA graphs, 300 steps) the plain scatter is the faster, 0.87 against
             0.97 ms a step at 1M particles and 0.174 against 0.182 ms at 97k (group 8, sort included).
+        shared_scatter: on GPUs, list the active particles grid block by grid block before every batch
+            and scatter them through shared memory, 256 consecutive ones a thread block (``solver.SCATTER_THREADS``)
+            with one global atomic per node they touch (``kernels.p2g_blocks``); it takes precedence
+            over ``scatter_group``.
         particle_bytes / node_bytes: device memory per particle and per grid node (the solver's
             arrays), used to refuse a domain too large for the device before allocating it.
         host_particle_bytes: host memory per particle of a whole ``simulate`` (the loaded file,
@@ -58,6 +62,7 @@ class SimConfig:
     substeps_per_launch: int = 20
     use_graph: bool = True
     scatter_group: int = 0
+    shared_scatter: bool = False
     particle_bytes: int = 4 * (3 + 3 + 9 + 9 + 9 + 1 + 1 + 4)  # state + the sort's keys and order (2 × 2)
     node_bytes: int = 4 * (3 + 1)
     host_particle_bytes: int = 360

@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from sandwarp.errors import SandwarpError
-from sandwarp.kernels import mpm, sand_tools
+from sandwarp.kernels import mpm, p2g_blocks, sand_tools
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.memory import check_solver_memory
@@ -26,6 +26,7 @@ from sandwarp.physics.state import SolverState
 from sandwarp.warp_bridge import init_warp
 
 MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
+SCATTER_THREADS = 256  # threads (particles) a thread block of ``p2g_blocks`` scatters together
 
 
 class SimulationError(SandwarpError):
@@ -82,7 +83,8 @@ class MPMSolver:
         self._allocate(particles)
         self._graph = None
         self._use_graph = config.use_graph and self.device != "cpu"
-        self._grouped = config.scatter_group > 1 and self.device != "cpu"
+        self._blocks = config.shared_scatter and self.device != "cpu"
+        self._grouped = config.scatter_group > 1 and self.device != "cpu" and not self._blocks
         self._sort_keys = self._sort_order = None
 
     # -- set-up ---------------------------------------------------------------------------
@@ -215,7 +217,10 @@ class MPMSolver:
         wp.launch(mpm.clear_grid, dim=tuple(dom.resolution), device=d, inputs=[self.grid_mv, self.grid_m, self.dt])
         scatter = [self.x, self.v, self.affine, self.stress, self.vol, self.n_active_dev, self.dt,
                    float(mat.density), origin, float(dom.dx), self.grid_mv, self.grid_m]
-        if self._grouped:
+        if self._blocks:
+            wp.launch_tiled(p2g_blocks.p2g_blocks, dim=[-(-self.capacity // SCATTER_THREADS)], device=d,
+                            block_dim=SCATTER_THREADS, inputs=[self._sort_order, *scatter])
+        elif self._grouped:
             group = self.config.scatter_group
             wp.launch(mpm.p2g_grouped, dim=27 * -(-self.capacity // group), device=d,
                       inputs=[self._sort_order, group, *scatter])
@@ -232,7 +237,8 @@ class MPMSolver:
                           self.contact_params, self.max_speed, self.bad])
 
     def _sort_by_cell(self) -> None:
-        """List the active particles cell by cell in ``_sort_order`` (for ``p2g_grouped``).
+        """List the active particles cell by cell (for ``p2g_grouped``) or grid block by grid block (for
+        ``p2g_blocks``) in ``_sort_order``.
 
         Runs before every batch, outside the graph: a batch moves sand far less than a cell
         (CFL), so the order stays nearly sorted through it, and particles activated between
@@ -246,14 +252,18 @@ class MPMSolver:
         if n == 0:
             return
         nx, ny, nz = self.domain.resolution
-        wp.launch(mpm.cell_keys, dim=n, device=self.device,
+        kernel = mpm.cell_keys
+        if self._blocks:
+            b = int(p2g_blocks.BLOCK)
+            kernel, nx, ny, nz = p2g_blocks.block_keys, -(-nx // b), -(-ny // b), -(-nz // b)
+        wp.launch(kernel, dim=n, device=self.device,
                   inputs=[self.x, wp.vec3(*self.domain.origin), float(self.domain.dx), int(ny), int(nz),
                           self._sort_keys, self._sort_order])
         wp.utils.radix_sort_pairs(self._sort_keys, self._sort_order, n, end_bit=max(1, int(nx * ny * nz).bit_length()))
 
     def _launch_batch(self) -> None:
         n = self.config.substeps_per_launch
-        if self._grouped:
+        if self._grouped or self._blocks:
             self._sort_by_cell()
         if not self._use_graph:
             for _ in range(n):
@@ -262,6 +272,8 @@ class MPMSolver:
         if self._graph is None:
             with wp.ScopedDevice(self.device):
                 wp.load_module(mpm, device=self.device)
+                if self._blocks:
+                    wp.load_module(p2g_blocks, device=self.device, block_dim=SCATTER_THREADS)
                 with wp.ScopedCapture(device=self.device) as capture:
                     for _ in range(n):
                         self._launch_step()
