@@ -13,7 +13,8 @@ a whole step can be captured in a CUDA graph):
 1. ``choose_dt``  — one thread: CFL time step from the largest particle speed of the previous
    step, cut so the clock lands exactly on ``t_stop``; moves the contacts.
 2. ``clear_grid`` and ``p2g`` — particle mass, APIC momentum and the Kirchhoff stress
-   (fused into the affine momentum, MLS-MPM) scattered to the 27 nodes of each particle.
+   (fused into the affine momentum, MLS-MPM) scattered to the 27 nodes of each particle (on GPUs
+   optionally ``p2g_grouped`` or ``kernels.p2g_blocks``, the same sums with fewer atomics).
 3. ``grid_update`` — momentum → velocity, gravity, smear contacts, floor and walls.
 4. ``g2p`` — APIC gather, advection (clamped inside the grid and above the table), freeze,
    elastic update F ← (I + dt·C)·F, the Drucker–Prager return mapping (Klar et al. 2016) in
