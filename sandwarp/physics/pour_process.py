@@ -24,6 +24,11 @@ Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pi
   lifted photograph fit is ≈ 37 dB from its 2D picture);
 - grid cell: dx = max(the lift's two particle spacings, ``CELL_PIXELS`` · w): finer cells resolve
   motion the video cannot show, while the steps grow as 1/dx (CFL) and the nodes as 1/dx³;
+- footprint: ``render.footprint_sigma`` of the lifted sand, times ``WIPE_FOOTPRINT`` when there are
+  wipes: light lines and stars cut into dark sand are as narrow as the wipes' kernels, and the
+  wider footprint lays the sand beside them over them (2-core CPU, 128-px fits, CPU budget, the
+  last frame against the target: light lines +2.25 dB, a starfield +0.26, chelsea +0.02; without
+  wipes the narrower footprint shows the sampling of moved sand, chelsea −0.5);
 - grid height: the waiting sand's top plus ``HEADROOM_CELLS`` cells (sand falling from rest
   never rises above where it started).
 
@@ -72,6 +77,7 @@ HEADROOM_CELLS = 2  # grid cells above the top of the waiting sand
 SLEEP_FRACTION = 0.5  # sleeping threshold, as a fraction of one step's gravity impulse g·dt
 WAKE_FRACTION = 2.0  # the threshold that wakes sleeping sand, the same way
 RELEASE_SPEED = 0.05  # m/s, downward: the sand leaving the artist's fingers
+WIPE_FOOTPRINT = 0.75  # the top view's footprint σ when there are wipes, as a share of ``footprint_sigma``'s
 POUR_SECONDS = {"cpu": 0.25, "cuda": 1.0}  # default pouring time, s
 SETTLE_SECONDS = {"cpu": 0.1, "cuda": 0.2}  # default settling time after the last stroke, s
 
@@ -192,8 +198,9 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     clock = time.perf_counter()
     lifted = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
                           device=device)
-    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     wiping = strokes.n_wipes > 0
+    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
+    sigma *= WIPE_FOOTPRINT if wiping else 1.0
     if wiping:
         lifted_by = plan_wipe_removal(strokes, lifted, sigma, device, seed + 2)
         lifted = replace(lifted, extinction=wiped_extinction(strokes, lifted, lifted_by >= 0, sigma, device))
