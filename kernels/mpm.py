@@ -289,8 +289,8 @@ def g2p(
 
     Freeze (``freeze[0]``, see ``sand_tools.FreezeParams``): a particle farther than the safe
     radius from every active contact and slower than the threshold (the wake threshold when it was
-    held still the step before) is held still (v = 0, C = 0, F unchanged) but keeps scattering its mass.  Positions are clamped to stay one cell
-    inside the grid and above the table.  ``bad[0]`` is set when a non-finite value appears.
+    held still the step before) is held still (v = 0, C = 0, F unchanged) but keeps scattering its
+    mass.  Positions are clamped to stay one cell inside the grid and above the table.  ``bad[0]`` is set when a non-finite value appears.
     """
     p = wp.tid()
     if p >= n_active[0] or dt[0] <= 0.0:

@@ -81,12 +81,7 @@ def p2g_blocks(
     local = st.base - anchor
     inside = live and local[0] >= 0 and local[1] >= 0 and local[2] >= 0
     inside = inside and local[0] + 2 < BOX and local[1] + 2 < BOX and local[2] + 2 < BOX
-    if live and not inside:
-        for i in range(3):
-            for j in range(3):
-                for k in range(3):
-                    scatter_to_node(grid_mv, grid_m, st.base, i, j, k, node_momentum(st, i, j, k, dx, mv, a),
-                                    node_weight(st, i, j, k) * mass)
+    direct = live and not inside
     li = wp.clamp(local[0], 0, BOX - 3)
     lj = wp.clamp(local[1], 0, BOX - 3)
     lk = wp.clamp(local[2], 0, BOX - 3)
@@ -94,8 +89,10 @@ def p2g_blocks(
         for j in range(3):
             for k in range(3):
                 q = node_momentum(st, i, j, k, dx, mv, a)
-                node = wp.vec4(q[0], q[1], q[2], node_weight(st, i, j, k) * mass)
-                wp.tile_scatter_add(box, li + i, lj + j, lk + k, node, inside)
+                m = node_weight(st, i, j, k) * mass
+                if direct:
+                    scatter_to_node(grid_mv, grid_m, st.base, i, j, k, q, m)
+                wp.tile_scatter_add(box, li + i, lj + j, lk + k, wp.vec4(q[0], q[1], q[2], m), inside)
     nx = grid_m.shape[0]
     ny = grid_m.shape[1]
     nz = grid_m.shape[2]

@@ -124,12 +124,13 @@ def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines
     p = lift_strokes(s, budget=20_000, device=device)
     sigma = footprint_sigma(p.positions, p.domain.image_size, p.domain.world_per_pixel)
     picture = fitted_picture(s)
+    depths = wipes.wipe_depths(s, device)
 
     def wiped(plan):
         kept = replace(p, volumes=np.where(plan < 0, p.volumes, 0.0).astype(np.float32))
         return render_top(kept, device, sigma)
 
-    plan = wipes.plan_wipe_removal(s, p, sigma, device, seed=0)
+    plan = wipes.plan_wipe_removal(s, p, depths, sigma, device, seed=0)
     top = wiped(plan)
     assert psnr(top, picture) > 27.0
     assert abs(top[23:26, 10:54].mean() - picture[23:26, 10:54].mean()) < 0.04  # the middle line is light
@@ -138,7 +139,7 @@ def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines
     original = wipes.REMOVAL_ITERATIONS
     try:
         wipes.REMOVAL_ITERATIONS = 0
-        haze = wiped(wipes.plan_wipe_removal(s, p, sigma, device, seed=0))
+        haze = wiped(wipes.plan_wipe_removal(s, p, depths, sigma, device, seed=0))
     finally:
         wipes.REMOVAL_ITERATIONS = original
     assert psnr(top, picture) > psnr(haze, picture) + 2.0
@@ -159,7 +160,7 @@ def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines
     # recoloured for the wipes: the staying sand shows the wiped picture, all of it the deposits'
     from sandwarp.physics.lift import wiped_extinction
 
-    recoloured = replace(p, extinction=wiped_extinction(s, p, lifted, sigma, device))
+    recoloured = replace(p, extinction=wiped_extinction(p, depths, lifted, sigma, device))
     from sandwarp.render import render_strokes
 
     deposits_picture = render_strokes(s, subset=np.flatnonzero(s.kind == 0))

@@ -37,7 +37,7 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.physics.render import SATURATION, column_maps, footprint_sigma
+from sandwarp.physics.render import column_maps, footprint_sigma, optical_depth_of
 from sandwarp.physics.wipes import wipe_edits
 from sandwarp.render import density_to_rgb, render_density
 from sandwarp.resources import check_memory
@@ -118,13 +118,6 @@ def _bilinear(image: np.ndarray, xy_px: np.ndarray) -> np.ndarray:
             + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1]))
 
 
-def optical_depth_of(rgb: np.ndarray, background: np.ndarray) -> np.ndarray:
-    """(H, W, 3) optical depth τ = −ln(max(C, ε·b)/b) of an (H, W, 3) picture on the table colour b
-    (ε = ``render.SATURATION``: where the picture is black the top view is half an 8-bit level above)."""
-    b = np.asarray(background, np.float64).reshape(1, 1, 3)
-    return -np.log(np.maximum(np.asarray(rgb, np.float64), SATURATION * b) / np.maximum(b, 1e-12))
-
-
 def calibrate_extinction(optical_depth: np.ndarray, positions: np.ndarray, volumes: np.ndarray,
                          world_per_pixel: float, device: str = "cpu", sigma: float | None = None) -> np.ndarray:
     """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) whose Beer–Lambert top view has the (H, W, 3)
@@ -157,17 +150,16 @@ def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.n
                                 device, sigma)
 
 
-def wiped_extinction(strokes: Strokes, particles: Particles, lifted: np.ndarray, sigma: float,
-                     device: str = "cpu") -> np.ndarray:
+def wiped_extinction(particles: Particles, depths: tuple[np.ndarray, np.ndarray], lifted: np.ndarray,
+                     sigma: float, device: str = "cpu") -> np.ndarray:
     """(M, 3) κ (1/m) of lifted sand of which the wipes will take the particles ``lifted`` ((M,) bool):
     the sand that stays is calibrated to the wiped 2D picture, the sand the wipes take to the rest of
     the deposits' picture (the optical depth the staying sand leaves to it, where positive), so the
     top view shows the deposits before the wipes and the wiped picture after them, both to the
-    calibration's accuracy rather than the removal's."""
+    calibration's accuracy rather than the removal's.  ``depths``: the (deposits, wiped) optical
+    depths of ``wipes.wipe_depths``."""
     size, wpp = particles.domain.image_size, particles.domain.world_per_pixel
-    deposits = optical_depth_of(density_to_rgb(render_density(strokes, device, subset=np.flatnonzero(
-        strokes.kind == DEPOSIT)), strokes), strokes.background)
-    wiped = optical_depth_of(density_to_rgb(render_density(strokes, device), strokes), strokes.background)
+    deposits, wiped = depths
     kappa = particles.extinction.astype(np.float64).copy()
     stay = ~np.asarray(lifted, bool)
     if stay.any():

@@ -64,7 +64,7 @@ from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
 from sandwarp.physics.runner import Controls, EditRunner, Releases
 from sandwarp.physics.solver import MPMSolver
-from sandwarp.physics.wipes import WipeRemoval, plan_wipe_removal, wipe_windows
+from sandwarp.physics.wipes import WipeRemoval, plan_wipe_removal, wipe_depths, wipe_windows
 from sandwarp.progress import progress_bar
 from sandwarp.strokes import Strokes
 from sandwarp.video import output_size
@@ -202,8 +202,9 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     sigma *= WIPE_FOOTPRINT if wiping else 1.0
     if wiping:
-        lifted_by = plan_wipe_removal(strokes, lifted, sigma, device, seed + 2)
-        lifted = replace(lifted, extinction=wiped_extinction(strokes, lifted, lifted_by >= 0, sigma, device))
+        depths = wipe_depths(strokes, device)
+        lifted_by = plan_wipe_removal(strokes, lifted, depths, sigma, device, seed + 2)
+        lifted = replace(lifted, extinction=wiped_extinction(lifted, depths, lifted_by >= 0, sigma, device))
     rng = np.random.default_rng(seed + 1)
     times = release_times(strokes, lifted, pour_seconds, rng)
     order = np.argsort(times, kind="stable")

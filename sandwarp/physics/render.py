@@ -20,6 +20,13 @@ from sandwarp.warp_bridge import init_warp
 SATURATION = 1.0 / 512.0  # the top view's darkest colour, as a share of b: where the 2D render is black, half an 8-bit level
 
 
+def optical_depth_of(rgb: np.ndarray, background) -> np.ndarray:
+    """(H, W, 3) optical depth τ = −ln(max(C, ε·b)/b) of an (H, W, 3) picture on the table colour b
+    (ε = ``SATURATION``: where the picture is black the top view is half an 8-bit level above)."""
+    b = np.asarray(background, np.float64).reshape(1, 1, 3)
+    return -np.log(np.maximum(np.asarray(rgb, np.float64), SATURATION * b) / np.maximum(b, 1e-12))
+
+
 def footprint_sigma(positions: np.ndarray, image_size: tuple[int, int], world_per_pixel: float) -> float:
     """Splat footprint σ (px) for a particle set: 1.25 · n^(−1/4) with n the mean number of particles
     per pixel that holds sand, clamped to [0.45, 4] px — wide enough to hide the sampling, narrow

@@ -27,10 +27,9 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels import wipe as wipe_kernels
 from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, parse_edits
 from sandwarp.physics.runner import Control
-from sandwarp.colour import composite
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.physics.render import SATURATION, column_maps, gather_at_particles
-from sandwarp.render import render_density
+from sandwarp.physics.render import column_maps, gather_at_particles, optical_depth_of
+from sandwarp.render import render_strokes
 from sandwarp.strokes import DEPOSIT, WIPE, Strokes
 from sandwarp.warp_bridge import init_warp
 
@@ -97,28 +96,29 @@ def finger_kernels(strokes: Strokes) -> np.ndarray:
     return strokes.points_of(wipes_in_order(strokes))
 
 
-def keep_ratio(strokes: Strokes, device: str = "cpu") -> np.ndarray:
+def wipe_depths(strokes: Strokes, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+    """The (H, W, 3) optical depths (``render.optical_depth_of``) of the deposits' 2D picture C(D) and of
+    the wiped one C(S), S = max(D − W, 0): what the top view shows before and after the wipes."""
+    deposits = render_strokes(strokes, device, subset=np.flatnonzero(strokes.kind == DEPOSIT))
+    return optical_depth_of(deposits, strokes.background), optical_depth_of(render_strokes(strokes, device),
+                                                                            strokes.background)
+
+
+def keep_ratio(depths: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """(H, W) share τ(S)/τ(D) of the deposits' optical depth the wiped picture keeps (1 where D lays
-    nothing): D the deposits' 2D density, S = max(D − W, 0) the wiped one, τ(S) the RGB mean of
-    −ln(max(C(S), ``render.SATURATION``·b)/b) with the 2D colour C (``sandwarp.colour``)."""
-    background = strokes.background.astype(np.float64)
-
-    def tau(density):
-        rgb = composite(density.astype(np.float64), background, strokes.absorption.astype(np.float64))
-        return -np.log(np.maximum(rgb, SATURATION * background) / background).mean(axis=-1)
-
-    before = tau(render_density(strokes, device, subset=np.flatnonzero(strokes.kind == DEPOSIT)))
-    after = tau(render_density(strokes, device))
+    nothing), τ the RGB mean of ``wipe_depths``."""
+    before, after = (d.mean(axis=-1) for d in depths)
     return np.where(before > 0.0, np.minimum(after / np.maximum(before, 1e-30), 1.0), 1.0)
 
 
-def plan_wipe_removal(strokes: Strokes, particles: Particles, sigma: float, device: str = "cpu",
-                      seed: int = 0) -> np.ndarray:
+def plan_wipe_removal(strokes: Strokes, particles: Particles, depths: tuple[np.ndarray, np.ndarray], sigma: float,
+                      device: str = "cpu", seed: int = 0) -> np.ndarray:
     """(M,) int32: for each particle, the finger-order index (into ``finger_kernels``) of the wipe kernel
     that lifts it off the glass, −1 for sand the wipes leave.
 
     The particles' top view (``render.column_maps``, footprint σ px) must go from the deposits'
-    picture to the wiped one: its optical depth R(x) (RGB mean) to t(x)·R(x), t = ``keep_ratio``.
+    picture to the wiped one (``depths``, from ``wipe_depths``): its optical depth R(x) (RGB mean) to
+    t(x)·R(x), t = ``keep_ratio``.
     Each particle gets a keep probability k_p, first the footprint mean of t, then
     ``REMOVAL_ITERATIONS`` Richardson–Lucy steps k_p ← min(1, k_p · Σ_x W_p(x) t(x)R(x) / R_k(x)),
     W_p its normalised footprint and R_k the top view of the volumes k·V.  They take the part of the
@@ -132,7 +132,7 @@ def plan_wipe_removal(strokes: Strokes, particles: Particles, sigma: float, devi
     if particles.count == 0 or kernels.size == 0:
         return by
     size, wpp = particles.domain.image_size, particles.domain.world_per_pixel
-    ratio = keep_ratio(strokes, device).astype(np.float32)
+    ratio = keep_ratio(depths).astype(np.float32)
     optical = lambda volumes: column_maps(particles.positions, volumes, particles.extinction, size, wpp,  # noqa: E731
                                           device, sigma)[1].mean(axis=-1)
     goal = ratio * optical(particles.volumes)
