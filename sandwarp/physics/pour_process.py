@@ -161,7 +161,8 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                             seed: int = 0, pour_seconds: float | None = None, settle_seconds: float | None = None,
                             pour_height: float = 0.005, config: SimConfig = SimConfig(), canvas_width: float = 0.3,
                             thickness: float = 1e-3, progress: bool = True, size: int | None = None,
-                            stats: PourStats | None = None) -> Iterator[np.ndarray]:
+                            stats: PourStats | None = None, wipe_footprint: float = WIPE_FOOTPRINT
+                            ) -> Iterator[np.ndarray]:
     """Yield ``frames`` (H, W, 3) float32 frames of the strokes' sand poured in drawing order.
 
     Args:
@@ -183,14 +184,17 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
             budget and the grid cell (see the module's rules).
         stats: filled with the particle count, grid, steps and the time spent lifting,
             simulating and rendering as the frames are drawn.
+        wipe_footprint: the top view's footprint σ when the strokes have wipes, as a share of
+            ``footprint_sigma``'s (without wipes it is ``footprint_sigma``'s own).
     """
     kind = _kind(device)
     pour_seconds = pour_seconds if pour_seconds is not None else POUR_SECONDS[kind]
     settle_seconds = settle_seconds if settle_seconds is not None else SETTLE_SECONDS[kind]
     if frames < 2:
         raise SandwarpError("physical process: need at least 2 frames")
-    if not (pour_seconds > 0 and settle_seconds >= 0 and pour_height > 0):
-        raise SandwarpError("physical process: pour_seconds and pour_height must be > 0, settle_seconds ≥ 0")
+    if not (pour_seconds > 0 and settle_seconds >= 0 and pour_height > 0 and 0 < wipe_footprint <= 4):
+        raise SandwarpError("physical process: pour_seconds and pour_height must be > 0, settle_seconds ≥ 0, "
+                            "wipe_footprint in (0, 4]")
     stats = stats if stats is not None else PourStats()
     frame_size = output_size(strokes, size)
     frame_pixel = canvas_width / frame_size[1]
@@ -200,7 +204,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                           device=device)
     wiping = strokes.n_wipes > 0
     sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
-    sigma *= WIPE_FOOTPRINT if wiping else 1.0
+    sigma *= wipe_footprint if wiping else 1.0
     if wiping:
         depths = wipe_depths(strokes, device)
         lifted_by = plan_wipe_removal(strokes, lifted, depths, sigma, device, seed + 2)

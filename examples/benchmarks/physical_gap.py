@@ -1,0 +1,120 @@
+"""How much the physical drawing process loses against the 2D fit: PSNR of each last frame against the target.
+
+    python examples/benchmarks/physical_gap.py [--images chelsea,light_lines,starfield] [--size PX]
+        [--strokes N] [--iterations N] [--wipe-footprints 0.75] [--budget N] [--device auto]
+        [--json OUT] [--keep DIR]
+
+Each image (a scene of ``sandwarp.wipe_scenes`` or an skimage photograph, made at the fit size)
+is fitted once by ``fit_image`` with the automatic wipe budget (as ``sandwarp fit`` does), then
+poured as simulated sand by ``physics.pour_process.physical_process_frames`` at the device's
+default particle budget (``--budget`` to set one), once per ``--wipe-footprints`` value (the
+top view's footprint σ under wipes, as a share of the rule's; it has no effect on a fit without
+wipes).  The figures are the PSNR of the 2D fit's reconstruction and of the physical last frame,
+both against the stylized target the fit used, their gap (asked of a process with wipes: within
+2 dB) and the PSNR of the physical last frame against the 2D picture.  Defaults: 128 px,
+200 strokes, 300 iterations (the CPU sizes of ``wipe_gain.py``, on every device).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fit_suite import (
+    add_output_arguments,
+    add_size_arguments,
+    parse_suite_args,
+    run_or_exit,
+)
+from wipe_gain import config, write_image
+
+from sandwarp.atomic import write_text
+from sandwarp.fit.api import fit_image
+from sandwarp.metrics import psnr
+from sandwarp.physics.pour_process import (
+    WIPE_FOOTPRINT,
+    PourStats,
+    physical_process_frames,
+)
+from sandwarp.warp_bridge import resolve_device
+
+DEFAULTS = {"size": 128, "strokes": 200, "iterations": 300}
+ASKED_GAP_DB = 2.0
+
+
+def pour_row(result, device: str, budget: int | None, footprint: float) -> dict:
+    """The physical process of one fit at one wipe footprint: its last frame's PSNRs and its stages."""
+    stats = PourStats()
+    t0 = time.perf_counter()
+    frames = physical_process_frames(result.strokes, frames=2, device=device, budget=budget, progress=False,
+                                     stats=stats, wipe_footprint=footprint)
+    last = list(frames)[-1]
+    fit_psnr = psnr(result.reconstruction, result.target)
+    sand_psnr = psnr(last, result.target)
+    return {"wipe_footprint": footprint, "fit_psnr_db": fit_psnr, "physical_psnr_db": sand_psnr,
+            "gap_db": sand_psnr - fit_psnr, "physical_vs_2d_db": psnr(last, result.reconstruction),
+            "particles": stats.particles, "steps": stats.steps, "grid": list(stats.grid),
+            "wall_s": time.perf_counter() - t0}
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--images", default="chelsea,light_lines,starfield",
+                    help="comma-separated scene names of sandwarp.wipe_scenes or skimage.data names")
+    add_size_arguments(ap, "long side of the fits, px (≥ 16)", "strokes of every fit, wipes included (≥ 2)")
+    ap.add_argument("--wipe-footprints", default=str(WIPE_FOOTPRINT),
+                    help="comma-separated footprint shares under wipes, each in (0, 4]")
+    ap.add_argument("--budget", type=int, default=None, help="particles (default: the device's default budget)")
+    ap.add_argument("--device", default="auto")
+    add_output_arguments(ap)
+    args = parse_suite_args(ap, argv, {"size": 16, "strokes": 2, "iterations": 1, "budget": 1})
+    try:
+        args.wipe_footprints = [float(v) for v in args.wipe_footprints.split(",") if v.strip()]
+    except ValueError:
+        ap.error("--wipe-footprints must be numbers")
+    if not args.wipe_footprints or not all(0 < v <= 4 for v in args.wipe_footprints):
+        ap.error("--wipe-footprints must name values in (0, 4]")
+    return args
+
+
+def run(args) -> None:
+    device = resolve_device(args.device)
+    sizes = {k: getattr(args, k) if getattr(args, k) is not None else v for k, v in DEFAULTS.items()}
+    cfg = config("preview", **sizes, no_wipe=False)
+    print(f"device {device}; {cfg.size} px; {cfg.strokes} strokes; {cfg.iterations} iterations; "
+          f"budget {args.budget or 'default'}")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="sandwarp-physical-gap-") as scratch:
+        scratch = Path(scratch)
+        out_root = Path(args.keep) if args.keep else scratch / "fits"
+        for name in args.images:
+            result = fit_image(write_image(name, cfg.size, scratch), out_root / name, cfg, device, progress=False)
+            for footprint in args.wipe_footprints:
+                row = {"image": name, "wipes": int(result.strokes.n_wipes),
+                       **pour_row(result, device, args.budget, footprint)}
+                rows.append(row)
+                print(f"  {name:14s} wipes {row['wipes']:3d} footprint {footprint:.2f}: 2D {row['fit_psnr_db']:.2f} "
+                      f"dB, physical {row['physical_psnr_db']:.2f} dB, gap {row['gap_db']:+.2f} dB "
+                      f"({row['particles']} particles, {row['wall_s']:.1f} s)")
+                sys.stdout.flush()
+    with_wipes = [r for r in rows if r["wipes"] > 0]
+    worst = {f: min(r["gap_db"] for r in with_wipes if r["wipe_footprint"] == f) for f in args.wipe_footprints
+             if with_wipes}
+    for f, gap in worst.items():
+        print(f"footprint {f:.2f}: worst gap with wipes {gap:+.2f} dB (asked within {ASKED_GAP_DB} dB): "
+              f"{'holds' if gap >= -ASKED_GAP_DB else 'does NOT hold'}")
+    if args.json:
+        write_text(args.json, json.dumps({"benchmark": "physical_gap", "device": device, "rows": rows,
+                                          "worst_gap_db": {str(k): v for k, v in worst.items()}}, indent=2))
+
+
+def main(argv=None):
+    run_or_exit(run, parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()
