@@ -11,7 +11,9 @@ default particle budget (``--budget`` to set one), once per ``--wipe-footprints`
 top view's footprint σ under wipes, as a share of the rule's; it has no effect on a fit without
 wipes).  The figures are the PSNR of the 2D fit's reconstruction and of the physical last frame,
 both against the stylized target the fit used, their gap (asked of a process with wipes: within
-2 dB) and the PSNR of the physical last frame against the 2D picture.  Defaults: 128 px,
+2 dB) and the PSNR of the physical last frame against the 2D picture; and, to tell the sampling
+from the motion, the PSNR against the target of the lifted sand at rest where it was lifted,
+with the wipes' removal plan applied in place (``static_psnr_db``).  Defaults: 128 px,
 200 strokes, 300 iterations (the CPU sizes of ``wipe_gain.py``, on every device).
 """
 
@@ -22,28 +24,41 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from fit_suite import (
-    add_output_arguments,
-    add_size_arguments,
-    parse_suite_args,
-    run_or_exit,
-)
+import numpy as np
+from fit_suite import add_output_arguments, add_size_arguments, parse_suite_args, run_or_exit
 from wipe_gain import config, write_image
 
 from sandwarp.atomic import write_text
 from sandwarp.fit.api import fit_image
 from sandwarp.metrics import psnr
-from sandwarp.physics.pour_process import (
-    WIPE_FOOTPRINT,
-    PourStats,
-    physical_process_frames,
-)
+from sandwarp.physics.lift import lift_strokes, wiped_extinction
+from sandwarp.physics.pour_process import WIPE_FOOTPRINT, PourStats, default_budget, physical_process_frames
+from sandwarp.physics.render import footprint_sigma, render_top
+from sandwarp.physics.wipes import plan_wipe_removal, wipe_depths
 from sandwarp.warp_bridge import resolve_device
 
 DEFAULTS = {"size": 128, "strokes": 200, "iterations": 300}
 ASKED_GAP_DB = 2.0
+
+
+def static_view(strokes, device: str, budget: int, footprint: float) -> np.ndarray:
+    """(H, W, 3) top view of the lifted sand at rest, less what the wipes' removal plan takes, with the
+    footprint and colours the physical process gives it (same seeds)."""
+    lifted = lift_strokes(strokes, budget=budget, seed=0, device=device)
+    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
+    if not strokes.n_wipes:
+        return render_top(lifted, device, sigma)
+    sigma *= footprint
+    depths = wipe_depths(strokes, device)
+    taken = plan_wipe_removal(strokes, lifted, depths, sigma, device, 2) >= 0
+    kappa, keep = wiped_extinction(lifted, depths, taken, sigma, device), ~taken
+    kept = replace(lifted, positions=lifted.positions[keep], velocities=lifted.velocities[keep],
+                   volumes=lifted.volumes[keep], stroke=lifted.stroke[keep], gaussian=lifted.gaussian[keep],
+                   extinction=kappa[keep])
+    return render_top(kept, device, sigma)
 
 
 def pour_row(result, device: str, budget: int | None, footprint: float) -> dict:
@@ -54,9 +69,11 @@ def pour_row(result, device: str, budget: int | None, footprint: float) -> dict:
                                      stats=stats, wipe_footprint=footprint)
     last = list(frames)[-1]
     fit_psnr = psnr(result.reconstruction, result.target)
+    static = static_view(result.strokes, device, budget or default_budget(last.shape[:2], device), footprint)
     sand_psnr = psnr(last, result.target)
     return {"wipe_footprint": footprint, "fit_psnr_db": fit_psnr, "physical_psnr_db": sand_psnr,
             "gap_db": sand_psnr - fit_psnr, "physical_vs_2d_db": psnr(last, result.reconstruction),
+            "static_psnr_db": psnr(static, result.target),
             "particles": stats.particles, "steps": stats.steps, "grid": list(stats.grid),
             "wall_s": time.perf_counter() - t0}
 
@@ -98,7 +115,7 @@ def run(args) -> None:
                        **pour_row(result, device, args.budget, footprint)}
                 rows.append(row)
                 print(f"  {name:14s} wipes {row['wipes']:3d} footprint {footprint:.2f}: 2D {row['fit_psnr_db']:.2f} "
-                      f"dB, physical {row['physical_psnr_db']:.2f} dB, gap {row['gap_db']:+.2f} dB "
+                      f"dB, static {row['static_psnr_db']:.2f} dB, physical {row['physical_psnr_db']:.2f} dB, gap {row['gap_db']:+.2f} dB "
                       f"({row['particles']} particles, {row['wall_s']:.1f} s)")
                 sys.stdout.flush()
     with_wipes = [r for r in rows if r["wipes"] > 0]
