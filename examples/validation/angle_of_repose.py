@@ -17,6 +17,12 @@ reach, pours at a rate whose stream leaves at half the rest density at ``SPEED``
 height ``cells`` cells at slope φ has fallen; after it is at rest the flank slope is fitted to the
 surface between 20 % and 80 % of the peak height, in radial bins of half a cell.  Collapsed column:
 ``column_collapse.collapse`` at a = 1 (its default resolution), the same fit on its deposit.
+
+The poured pile's slope depends on the feed (``--flux``, a share of that stream's rate; 2-core CPU,
+4-cell piles): for φ = 32° it is 22.1° at the full stream, 27.0° at 1/5, 30.5° at 1/20 and 29.6°
+at 1/50; at 1/20, φ = 25° stands at 22.4° and φ = 40° at 34.6°.  A stiffer skeleton (E = 1e6 Pa:
+23.1°), a μ(I) rise of the friction in fast flows (Jop et al. 2006, Δμ = 0.26, even at a grain of
+3 cm: 25.2°) and pouring the stream at rest density (21.9°) barely move it.
 """
 
 from __future__ import annotations
@@ -39,8 +45,11 @@ TOLERANCE = 2.0  # degrees
 
 
 def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "cpu", floor: float = ROUGH_FLOOR,
-                speed: float = SPEED) -> dict:
-    """Pour a cone of ``cells`` cells' height at slope φ (deg) from a point; its measured flank slope."""
+                speed: float = SPEED, flux: float = 1.0) -> dict:
+    """Pour a cone of ``cells`` cells' height at slope φ (deg) from a point; its measured flank slope.
+
+    ``flux``: the feed rate as a share of the default stream's (half the rest density at ``speed``
+    through the funnel); a slower feed pours the same sand over a longer time."""
     spacing = dx / common.PPC
     height = cells * dx
     tan_phi = math.tan(math.radians(phi))
@@ -48,7 +57,7 @@ def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "c
     count = int(volume / spacing**3)
     side = math.ceil(2.8 * height / tan_phi / dx) * dx
     radius = 1.5 * dx
-    rate = 0.5 * math.pi * radius**2 * speed  # m³/s: the stream at half the rest density
+    rate = 0.5 * math.pi * radius**2 * speed * flux  # m³/s: the stream at half the rest density, times flux
     seconds = volume / rate
     dom = common.channel(side, side, height + 4 * dx, dx)
     empty = common.sand(np.zeros((0, 3), np.float32), spacing, dom, common.material(phi))
@@ -70,6 +79,7 @@ def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "c
     centres, top = common.top_surface(r, x[:, 2], np.arange(0.0, r.max() + spacing, spacing), spacing)
     slope = common.flank_slope(centres, top)
     return {"phi_deg": phi, "pile_slope_deg": slope, "error_deg": slope - phi, "cells_high": cells, "dx_m": dx,
+            "flux": flux, "feed_m3_s": rate,
             "peak_m": float(top.max()), "particles": count, "pour_s": seconds, "steps": sol.steps,
             "max_speed_m_s": float(np.abs(sol.velocities()).max()), "wall_s": timer.seconds,
             "profile": {"r_m": centres.round(5).tolist(), "z_m": top.round(5).tolist()}}
@@ -104,13 +114,17 @@ def main(argv=None) -> int:
     ap = common.arguments(__doc__.splitlines()[0])
     ap.add_argument("--phis", default=None, help="friction angles, degrees (default 25,32,40; fast: 32)")
     ap.add_argument("--no-column", action="store_true", help="only the poured piles")
+    ap.add_argument("--flux", type=float, default=1.0,
+                    help="the piles' feed rate as a share of the default stream's, in (0, 1] (default 1)")
     args = ap.parse_args(argv)
+    if not 0.0 < args.flux <= 1.0:
+        ap.error("--flux must be in (0, 1]")
     phis = [float(v) for v in args.phis.split(",")] if args.phis else ([32.0] if args.fast else [25.0, 32.0, 40.0])
     cells = (FAST_CELLS if args.fast else CELLS) * args.refine
     col_cells = (column_collapse.FAST_CELLS if args.fast else column_collapse.CELLS) * args.refine
     piles, columns = [], []
     for phi in phis:
-        r = poured_pile(phi, cells, DX / args.refine, args.device)
+        r = poured_pile(phi, cells, DX / args.refine, args.device, flux=args.flux)
         piles.append(r)
         print(f"φ={phi:g}: poured pile {r['pile_slope_deg']:.1f}° ({r['error_deg']:+.1f}°), {r['particles']} particles, "
               f"{r['wall_s']:.0f} s", flush=True)
