@@ -1,6 +1,6 @@
 """Angle of repose of dry sand: a pile poured from a point, and the deposit of a collapsed column.
 
-    python examples/validation/angle_of_repose.py [--fast] [--out DIR] [--refine 2] [--phis 25,32,40]
+    python examples/validation/angle_of_repose.py [--fast] [--out DIR] [--refine 2] [--phis 25,32,40] [--flux 1]
                                                   [--device cpu]
 
 Laboratory references: the fixed-funnel method (ISO 4324; Al-Hashemi & Al-Amoudi 2018, "A review
