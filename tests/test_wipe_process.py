@@ -2,8 +2,10 @@
 their path, and the process ends on the fitted picture C = max(b − c·max(D − W, 0), 0)."""
 
 import numpy as np
+import pytest
 import torch
 
+from sandwarp.errors import SandwarpError
 from sandwarp.order import drawing_order, wipes_follow_deposits
 from sandwarp.splat import composite, splat_density
 from sandwarp.strokes import Strokes
@@ -80,6 +82,8 @@ def test_physical_process_wipes_the_lines_into_the_poured_sand():
     assert line > unwiped[22:26, 10:54].mean() + 0.15
     assert psnr(last, picture) > psnr(unwiped, picture) + 2.0
     assert stats.particles > 0 and stats.steps > 0
+    with pytest.raises(SandwarpError, match="wipe_footprint"):
+        next(physical_process_frames(s, frames=2, progress=False, wipe_footprint=0.0))
 
 
 def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
@@ -195,3 +199,35 @@ def test_wipe_removal_lifts_each_kernels_sand_when_the_finger_passes_it(device):
     assert removal.removed == 5
     removal.set_state(saved)
     assert removal.removed == 2 and removal.done == 1
+
+
+def test_the_wipes_are_planned_on_the_sand_where_it_landed(device):
+    """The drawing process plans the wipes on the solver's sand as it lies: sand that landed 3 px from
+    where it was lifted to is taken where it now lies under the lines, and recoloured there."""
+    from dataclasses import replace
+
+    from sandwarp.physics.config import SimConfig
+    from sandwarp.physics.lift import lift_strokes
+    from sandwarp.physics.pour_process import plan_on_the_table
+    from sandwarp.physics.render import footprint_sigma
+    from sandwarp.physics.solver import MPMSolver
+    from sandwarp.physics.wipes import wipe_depths
+
+    s = dark_field_with_light_lines()
+    s = s.with_order(drawing_order(s))
+    p = lift_strokes(s, budget=8000, device=device)
+    wpp = p.domain.world_per_pixel
+    landed = p.positions.copy()
+    landed[:, 1] = np.clip(landed[:, 1] + 3.0 * wpp, 0.0, (s.height - 0.01) * wpp)
+    solver = MPMSolver(replace(p, positions=landed), SimConfig(), device)
+    sigma = footprint_sigma(p.positions, p.domain.image_size, wpp)
+    by, kappa = plan_on_the_table(s, solver, wipe_depths(s, device), sigma, device, seed=0)
+    taken = by >= 0
+    assert by.shape == (p.count,) and kappa.shape == (p.count, 3) and np.isfinite(kappa).all()
+
+    def on_a_line(y_px):
+        return np.min(np.abs(y_px[:, None] - np.array([12.0, 24.0, 36.0])), axis=1) < 1.5
+
+    where_it_lies = on_a_line(landed[taken, 1] / wpp).mean()
+    where_it_was = on_a_line(p.positions[taken, 1] / wpp).mean()
+    assert where_it_lies > 0.5 and where_it_lies > where_it_was + 0.3, (where_it_lies, where_it_was)

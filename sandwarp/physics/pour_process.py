@@ -9,7 +9,13 @@ already there, and the MPM solver lets it bounce, slide and pile.  Wipe strokes 
 no sand: once the last sand has landed they run one after another in drawing order as a finger
 moving at ``wipes.FINGER_SPEED`` along each path, lifting off the glass the sand that
 ``wipes.plan_wipe_removal`` gave to each kernel it passes (``wipes.WipeRemoval``; each wipe comes
-after every deposit, as the 2D model has it).  Then the sand settles for ``settle_seconds``.
+after every deposit, as the 2D model has it).  The plan is made then, on the sand as it lies
+(``plan_on_the_table``: a plan made on the places the sand was lifted to misses thin lines by what
+the landing moved it), and the sand is recoloured to it; from then on sand at rest stays at rest
+(no sand lands any more, and the step of sand the finger leaves, a millimetre on the glass, is
+stable, though on a grid whose cell is wider than it is high it would creep into the line; 2-core
+CPU, light lines at 45k particles: +1.4 dB, at the CPU budget +0.9).  Then the sand settles for
+``settle_seconds``.
 Frames are top-down Beer–Lambert renders, evenly spaced in simulated time from the empty table to
 the settled sand, whose last frame still reads as the picture.  They are drawn at the strokes'
 size, where the sand's colour is calibrated (``lift.calibrated_extinction``, and with wipes
@@ -58,7 +64,7 @@ import numpy as np
 
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.lift import lift_strokes, wiped_extinction
+from sandwarp.physics.lift import calibrated_extinction, lift_strokes, wiped_extinction
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
@@ -146,6 +152,16 @@ def sleep_speed(domain: Domain, particles: Particles, config: SimConfig, pour_he
     return SLEEP_FRACTION * config.gravity * min(max(dt, config.dt_min), config.dt_max)
 
 
+def plan_on_the_table(strokes: Strokes, solver: MPMSolver, depths: tuple[np.ndarray, np.ndarray], sigma: float,
+                      device: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The wipes' removal plan and colours, made on the sand as it lies once it has landed: (n_active,)
+    int32 wipe kernel lifting each of the solver's particles (``wipes.plan_wipe_removal``, −1: none)
+    and their (n_active, 3) κ 1/m (``lift.wiped_extinction``), in the solver's slot order."""
+    sand = solver.to_particles()
+    lifted_by = plan_wipe_removal(strokes, sand, depths, sigma, device, seed)
+    return lifted_by, wiped_extinction(sand, depths, lifted_by >= 0, sigma, device)
+
+
 def _waiting(particles: Particles, order: np.ndarray, pour_height: float, domain: Domain) -> Particles:
     """The particles in release ``order``, lifted by ``pour_height``, on the pour grid."""
     positions = particles.positions[order].copy()
@@ -205,10 +221,10 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     wiping = strokes.n_wipes > 0
     sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     sigma *= wipe_footprint if wiping else 1.0
-    if wiping:
+    if wiping:  # the deposits' colours for this footprint; the wipes' plan waits for the sand to land
         depths = wipe_depths(strokes, device)
-        lifted_by = plan_wipe_removal(strokes, lifted, depths, sigma, device, seed + 2)
-        lifted = replace(lifted, extinction=wiped_extinction(lifted, depths, lifted_by >= 0, sigma, device))
+        lifted = replace(lifted, extinction=calibrated_extinction(strokes, lifted.positions, lifted.volumes,
+                                                                  lifted.domain.world_per_pixel, device, sigma))
     rng = np.random.default_rng(seed + 1)
     times = release_times(strokes, lifted, pour_seconds, rng)
     order = np.argsort(times, kind="stable")
@@ -226,8 +242,9 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     total = (float(windows[:, 1].max()) if wiping else poured) + settle_seconds
     solver.set_freeze(sleep > 0.0, 0.0, sleep, sleep * WAKE_FRACTION / SLEEP_FRACTION)
     control = Releases(times, CONTROL_DT, until=total)
-    if wiping:
-        control = Controls(control, WipeRemoval(strokes, windows, lifted_by[order]))
+    removal = WipeRemoval(strokes, windows) if wiping else None
+    if removal is not None:
+        control = Controls(control, removal)
     stats.particles, stats.grid, stats.dx_m = lifted.count, tuple(domain.resolution), domain.dx
     stats.sleep_speed_m_s, stats.simulated_s = sleep, total
     stats.lifted_height_m = float(lifted.positions[:, 2].mean())
@@ -239,7 +256,18 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     try:
         for t in frame_times:
             clock = time.perf_counter()
-            runner.run_to(float(t), progress=lambda now: bar.update(round(min(now, total), 6) - bar.n))
+            advance = lambda now: bar.update(round(min(now, total), 6) - bar.n)  # noqa: E731
+            if removal is not None and removal.lifted_by is None and t > wipe_begin:
+                runner.run_to(wipe_begin, progress=advance)
+                stats.simulate_s += time.perf_counter() - clock
+                clock = time.perf_counter()
+                lifted_by, kappa = plan_on_the_table(strokes, solver, depths, sigma, device, seed + 2)
+                removal.set_plan(lifted_by)
+                view.set_extinction(kappa)
+                solver.set_freeze(sleep > 0.0, 0.0, sleep, math.inf)  # the sand the finger leaves lies still
+                stats.lift_s += time.perf_counter() - clock
+                clock = time.perf_counter()
+            runner.run_to(float(t), progress=advance)
             stats.steps = solver.steps
             stats.simulate_s += time.perf_counter() - clock
             clock = time.perf_counter()

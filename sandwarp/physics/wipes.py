@@ -168,17 +168,25 @@ class WipeRemoval(Control):
     Args:
         strokes: the strokes (image px); windows: (N, 2) (start, end) s of every wipe stroke.
         lifted_by: (capacity,) int32, per particle slot of the solver, the finger-order index of the
-            kernel that lifts it (−1: never).
+            kernel that lifts it (−1: never); None: given later by ``set_plan``, before the first
+            kernel is passed (until then the finger lifts nothing).
     """
 
-    def __init__(self, strokes: Strokes, windows: np.ndarray, lifted_by: np.ndarray):
+    def __init__(self, strokes: Strokes, windows: np.ndarray, lifted_by: np.ndarray | None = None):
         kernels = finger_kernels(strokes)
         stroke = strokes.point_stroke[kernels]
         along = (kernels - strokes.offsets[stroke] + 1) / strokes.counts[stroke]  # (k+1)/K
         self.times = windows[stroke, 0] + along * (windows[stroke, 1] - windows[stroke, 0])  # increasing
-        self.lifted_by = np.ascontiguousarray(lifted_by, np.int32)
+        self.lifted_by: np.ndarray | None = None
         self.done = 0
         self.device_arrays: dict | None = None  # made on the solver's device at the first stop
+        if lifted_by is not None:
+            self.set_plan(lifted_by)
+
+    def set_plan(self, lifted_by: np.ndarray) -> None:
+        """The (capacity,) int32 plan (see ``lifted_by`` above) the finger follows from now on."""
+        self.lifted_by = np.ascontiguousarray(lifted_by, np.int32)
+        self.device_arrays = None
 
     def stop_times(self, lo: float, hi: float) -> list[float]:
         a, b = np.searchsorted(self.times, [lo, hi], side="left")
@@ -197,7 +205,7 @@ class WipeRemoval(Control):
 
     def apply(self, solver, t0: float, t1: float, seed: int) -> None:
         end = int(np.searchsorted(self.times, t1 + 1e-12, side="right"))
-        if end <= self.done:
+        if end <= self.done or self.lifted_by is None:
             return
         a = self._arrays(solver)
         wp.launch(wipe_kernels.lift_off, dim=solver.capacity, device=solver.device,
