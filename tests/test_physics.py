@@ -351,7 +351,7 @@ def test_physical_process_pours_strokes_in_order_and_ends_on_the_picture():
     np.testing.assert_allclose(frames[0], 1.0)  # the empty light table
     darkness = [1.0 - f.mean() for f in frames]
     assert all(b >= a - 1e-4 for a, b in zip(darkness, darkness[1:]))  # sand only accumulates
-    assert darkness[2] < 0.9 * darkness[-1]  # midway, part of the sand is still to come
+    assert darkness[1] < 0.75 * darkness[-1]  # a fifth of the way, much of the sand is still to come
     assert psnr(frames[-1], render_strokes(strokes)) > 30.0
     assert stats.frames == 6 and stats.steps > 100 and stats.particles > 3000
     assert stats.height_m < stats.lifted_height_m + 0.005  # below where it waited: sleeping sand still falls

@@ -335,18 +335,18 @@ def test_pour_grid_follows_the_video_pixels_and_released_sand_falls_while_sand_s
     from sandwarp.physics.pour_process import CELL_PIXELS, default_budget, pour_domain, sleep_speed
     from sandwarp.physics.solver import MPMSolver
 
-    assert default_budget((85, 128), "cpu") == 20_000 and default_budget((10, 10), "cpu") == 1_600
+    assert default_budget((85, 128), "cpu") == 80_000 and default_budget((10, 10), "cpu") == 1_600
     assert default_budget((85, 128), "cuda:0") == 16 * 85 * 128 and default_budget((2000, 2000), "cuda:0") == 10**6
     s = make_strokes(n=6)
     lifted = lift_strokes(s, budget=3000)
-    fine = pour_domain(lifted, 0.005, 0.1 * lifted.domain.dx)  # a video finer than the lift: the lift's cells
+    fine = pour_domain(lifted, 0.005, 0.1 * lifted.domain.dx, 1.5)  # a video finer than the lift: the lift's cells
     assert fine.dx == lifted.domain.dx
-    coarse = pour_domain(lifted, 0.005, 0.3 / 32)
-    assert coarse.dx == pytest.approx(CELL_PIXELS * 0.3 / 32)
+    coarse = pour_domain(lifted, 0.005, 0.3 / 32, CELL_PIXELS["cpu"])
+    assert coarse.dx == pytest.approx(CELL_PIXELS["cpu"] * 0.3 / 32)
     assert coarse.interior()[1][2] > lifted.positions[:, 2].max() + 0.005 + coarse.dx  # room above the waiting sand
     cfg = SimConfig()
     sleep = sleep_speed(fine, lifted, cfg, 0.005)
-    high = pour_domain(lifted, 0.02, 0.1 * lifted.domain.dx)  # far above the table's grid nodes
+    high = pour_domain(lifted, 0.02, 0.1 * lifted.domain.dx, 1.5)  # far above the table's grid nodes
     positions = lifted.positions + np.float32([0.0, 0.0, 0.02])
     solver = MPMSolver(replace(lifted, positions=positions, domain=high), cfg, "cpu")
     solver.set_freeze(True, 0.0, sleep)

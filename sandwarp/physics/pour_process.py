@@ -28,8 +28,15 @@ Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pi
 - particles: ``PARTICLES_PER_PIXEL`` · W · H, at most ``MAX_PARTICLES`` of the device (the
   sampling noise of lifted sand falls 2–3 dB per doubling of the particles; at 16 a pixel a
   lifted photograph fit is ≈ 37 dB from its 2D picture);
-- grid cell: dx = max(the lift's two particle spacings, ``CELL_PIXELS`` · w): finer cells resolve
-  motion the video cannot show, while the steps grow as 1/dx (CFL) and the nodes as 1/dx³;
+- grid cell: dx = max(the lift's two particle spacings, ``CELL_PIXELS`` · w of the device): finer
+  cells resolve motion the video cannot show, while the steps grow as 1/dx (CFL) and the nodes as
+  1/dx³.  The top view draws the particles, not the grid, and in the drawing process the grid
+  only carries the fall, the landing and the settling, so on the CPU, where the time goes to the
+  nodes as much as to the particles, the cell is 4 pixels and the time buys 4× the particles: the
+  frames there are limited by the sampling, not the motion (2-core CPU, 128-px fits, the last frame
+  against the 2D fit's PSNR: light lines on dark −3.81 → −1.26 dB, a starfield −2.52 → −1.08,
+  chelsea −1.87 → −0.42, each process faster, 48 → 34 s, 36 → 32 s, 32 → 16 s, than at 1.5-pixel
+  cells and 20k particles);
 - footprint: ``render.footprint_sigma`` of the lifted sand, times ``WIPE_FOOTPRINT`` when there are
   wipes: light lines and stars cut into dark sand are as narrow as the wipes' kernels, and the
   wider footprint lays the sand beside them over them (2-core CPU, 128-px fits, CPU budget, the
@@ -77,8 +84,8 @@ from sandwarp.video import output_size
 
 CONTROL_DT = 0.005  # s between releases of waiting sand (a few CUDA-graph launches at fine grids)
 PARTICLES_PER_PIXEL = 16  # default budget per video pixel (capped by MAX_PARTICLES)
-MAX_PARTICLES = {"cpu": 20_000, "cuda": 1_000_000}  # default budget cap per device kind
-CELL_PIXELS = 1.5  # the grid cell is at least this many video pixels
+MAX_PARTICLES = {"cpu": 80_000, "cuda": 1_000_000}  # default budget cap per device kind
+CELL_PIXELS = {"cpu": 4.0, "cuda": 1.5}  # the grid cell is at least this many video pixels, per device kind
 HEADROOM_CELLS = 2  # grid cells above the top of the waiting sand
 SLEEP_FRACTION = 0.5  # sleeping threshold, as a fraction of one step's gravity impulse g·dt
 WAKE_FRACTION = 2.0  # the threshold that wakes sleeping sand, the same way
@@ -136,11 +143,11 @@ def release_times(strokes: Strokes, particles: Particles, pour_seconds: float, r
     return windows[:, 0] + (windows[:, 1] - windows[:, 0]) * along
 
 
-def pour_domain(particles: Particles, pour_height: float, frame_pixel: float) -> Domain:
+def pour_domain(particles: Particles, pour_height: float, frame_pixel: float, cell_pixels: float) -> Domain:
     """The grid for sand waiting ``pour_height`` (m) above ``particles``: cells of max(the lift's dx,
-    ``CELL_PIXELS`` · ``frame_pixel`` m), as tall as the waiting sand plus ``HEADROOM_CELLS`` cells."""
+    ``cell_pixels`` · ``frame_pixel`` m), as tall as the waiting sand plus ``HEADROOM_CELLS`` cells."""
     dom = particles.domain
-    dx = max(dom.dx, CELL_PIXELS * frame_pixel)
+    dx = max(dom.dx, cell_pixels * frame_pixel)
     top = (float(particles.positions[:, 2].max()) if particles.count else 0.0) + pour_height
     return Domain.around_canvas(dom.image_size, dom.world_per_pixel, dx, top + HEADROOM_CELLS * dx)
 
@@ -187,7 +194,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
         device: ``"cpu"`` or ``"cuda:N"``.
         budget, seed, canvas_width, thickness: passed to ``lift_strokes`` (budget default:
             ``default_budget`` of the frame size: 16 particles a pixel, at most 1M on a GPU and
-            20k on the CPU).
+            80k on the CPU).
         pour_seconds: simulated time over which all strokes are poured, s (each stroke takes
             about pour_seconds / n_strokes, strokes overlapping slightly; default 1 s on a GPU,
             0.25 s on the CPU).
@@ -229,7 +236,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     times = release_times(strokes, lifted, pour_seconds, rng)
     order = np.argsort(times, kind="stable")
     times = times[order]
-    domain = pour_domain(lifted, pour_height, frame_pixel)
+    domain = pour_domain(lifted, pour_height, frame_pixel, CELL_PIXELS[kind])
     waiting = _waiting(lifted, order, pour_height, domain)
     solver = MPMSolver(waiting, config, device, active=0)
     sleep = sleep_speed(domain, lifted, config, pour_height)
