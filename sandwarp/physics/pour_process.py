@@ -261,10 +261,10 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     bar = progress_bar(total=round(total, 6), unit="s", desc="pour", enabled=progress,
                        bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
     try:
+        advance = lambda now: bar.update(round(min(now, total), 6) - bar.n)  # noqa: E731
         for t in frame_times:
             clock = time.perf_counter()
-            advance = lambda now: bar.update(round(min(now, total), 6) - bar.n)  # noqa: E731
-            if removal is not None and removal.lifted_by is None and t > wipe_begin:
+            if removal is not None and removal.lifted_by is None and t > wipe_begin:  # the sand has landed
                 runner.run_to(wipe_begin, progress=advance)
                 stats.simulate_s += time.perf_counter() - clock
                 clock = time.perf_counter()
