@@ -221,7 +221,7 @@ def test_the_wipes_are_planned_on_the_sand_where_it_landed(device):
     landed[:, 1] = np.clip(landed[:, 1] + 3.0 * wpp, 0.0, (s.height - 0.01) * wpp)
     solver = MPMSolver(replace(p, positions=landed), SimConfig(), device)
     sigma = footprint_sigma(p.positions, p.domain.image_size, wpp)
-    by, kappa = plan_on_the_table(s, solver, wipe_depths(s, device), sigma, device, seed=0)
+    by, kappa = plan_on_the_table(s, solver.to_particles(), wipe_depths(s, device), sigma, device, seed=0)
     taken = by >= 0
     assert by.shape == (p.count,) and kappa.shape == (p.count, 3) and np.isfinite(kappa).all()
 

@@ -34,10 +34,11 @@ from wipe_gain import config, write_image
 from sandwarp.atomic import write_text
 from sandwarp.fit.api import fit_image
 from sandwarp.metrics import psnr
-from sandwarp.physics.lift import lift_strokes, wiped_extinction
-from sandwarp.physics.pour_process import WIPE_FOOTPRINT, PourStats, default_budget, physical_process_frames
+from sandwarp.physics.lift import lift_strokes
+from sandwarp.physics.pour_process import (WIPE_FOOTPRINT, PourStats, default_budget, physical_process_frames,
+                                           plan_on_the_table)
 from sandwarp.physics.render import footprint_sigma, render_top
-from sandwarp.physics.wipes import plan_wipe_removal, wipe_depths
+from sandwarp.physics.wipes import wipe_depths
 from sandwarp.warp_bridge import resolve_device
 
 DEFAULTS = {"size": 128, "strokes": 200, "iterations": 300}
@@ -52,22 +53,20 @@ def static_view(strokes, device: str, budget: int, footprint: float) -> np.ndarr
     if not strokes.n_wipes:
         return render_top(lifted, device, sigma)
     sigma *= footprint
-    depths = wipe_depths(strokes, device)
-    taken = plan_wipe_removal(strokes, lifted, depths, sigma, device, 2) >= 0
-    kappa, keep = wiped_extinction(lifted, depths, taken, sigma, device), ~taken
-    kept = replace(lifted, positions=lifted.positions[keep], velocities=lifted.velocities[keep],
-                   volumes=lifted.volumes[keep], stroke=lifted.stroke[keep], gaussian=lifted.gaussian[keep],
-                   extinction=kappa[keep])
+    lifted_by, kappa = plan_on_the_table(strokes, lifted, wipe_depths(strokes, device), sigma, device, 2)
+    kept = replace(lifted, volumes=np.where(lifted_by >= 0, 0.0, lifted.volumes).astype(np.float32), extinction=kappa)
     return render_top(kept, device, sigma)
 
 
 def pour_row(result, device: str, budget: int | None, footprint: float) -> dict:
-    """The physical process of one fit at one wipe footprint: its last frame's PSNRs and its stages."""
+    """The physical process of one fit at one wipe footprint: its last frame's PSNRs, its size and its
+    wall time (the process alone)."""
     stats = PourStats()
     t0 = time.perf_counter()
     frames = physical_process_frames(result.strokes, frames=2, device=device, budget=budget, progress=False,
                                      stats=stats, wipe_footprint=footprint)
     last = list(frames)[-1]
+    wall = time.perf_counter() - t0
     fit_psnr = psnr(result.reconstruction, result.target)
     static = static_view(result.strokes, device, budget or default_budget(last.shape[:2], device), footprint)
     sand_psnr = psnr(last, result.target)
@@ -75,7 +74,7 @@ def pour_row(result, device: str, budget: int | None, footprint: float) -> dict:
             "gap_db": sand_psnr - fit_psnr, "physical_vs_2d_db": psnr(last, result.reconstruction),
             "static_psnr_db": psnr(static, result.target),
             "particles": stats.particles, "steps": stats.steps, "grid": list(stats.grid),
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": wall}
 
 
 def parse_args(argv):
@@ -115,8 +114,8 @@ def run(args) -> None:
                        **pour_row(result, device, args.budget, footprint)}
                 rows.append(row)
                 print(f"  {name:14s} wipes {row['wipes']:3d} footprint {footprint:.2f}: 2D {row['fit_psnr_db']:.2f} "
-                      f"dB, static {row['static_psnr_db']:.2f} dB, physical {row['physical_psnr_db']:.2f} dB, gap {row['gap_db']:+.2f} dB "
-                      f"({row['particles']} particles, {row['wall_s']:.1f} s)")
+                      f"dB, static {row['static_psnr_db']:.2f} dB, physical {row['physical_psnr_db']:.2f} dB, "
+                      f"gap {row['gap_db']:+.2f} dB ({row['particles']} particles, {row['wall_s']:.1f} s)")
                 sys.stdout.flush()
     with_wipes = [r for r in rows if r["wipes"] > 0]
     worst = {f: min(r["gap_db"] for r in with_wipes if r["wipe_footprint"] == f) for f in args.wipe_footprints

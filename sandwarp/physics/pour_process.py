@@ -35,8 +35,8 @@ Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pi
   nodes as much as to the particles, the cell is 4 pixels and the time buys 4× the particles: the
   frames there are limited by the sampling, not the motion (2-core CPU, 128-px fits, the last frame
   against the 2D fit's PSNR: light lines on dark −3.81 → −1.26 dB, a starfield −2.52 → −1.08,
-  chelsea −1.87 → −0.42, each process faster, 48 → 34 s, 36 → 32 s, 32 → 16 s, than at 1.5-pixel
-  cells and 20k particles);
+  chelsea −1.87 → −0.42, than at 1.5-pixel cells and 20k particles; the 4-s chelsea video takes
+  30 s instead of 43);
 - footprint: ``render.footprint_sigma`` of the lifted sand, times ``WIPE_FOOTPRINT`` when there are
   wipes: light lines and stars cut into dark sand are as narrow as the wipes' kernels, and the
   wider footprint lays the sand beside them over them (2-core CPU, 128-px fits, CPU budget, the
@@ -159,12 +159,11 @@ def sleep_speed(domain: Domain, particles: Particles, config: SimConfig, pour_he
     return SLEEP_FRACTION * config.gravity * min(max(dt, config.dt_min), config.dt_max)
 
 
-def plan_on_the_table(strokes: Strokes, solver: MPMSolver, depths: tuple[np.ndarray, np.ndarray], sigma: float,
+def plan_on_the_table(strokes: Strokes, sand: Particles, depths: tuple[np.ndarray, np.ndarray], sigma: float,
                       device: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """The wipes' removal plan and colours, made on the sand as it lies once it has landed: (n_active,)
-    int32 wipe kernel lifting each of the solver's particles (``wipes.plan_wipe_removal``, −1: none)
-    and their (n_active, 3) κ 1/m (``lift.wiped_extinction``), in the solver's slot order."""
-    sand = solver.to_particles()
+    """The wipes' removal plan and colours, made on the sand as it lies (the drawing process: the
+    solver's particles once the last sand has landed): (M,) int32 wipe kernel lifting each particle
+    (``wipes.plan_wipe_removal``, −1: none) and their (M, 3) κ 1/m (``lift.wiped_extinction``)."""
     lifted_by = plan_wipe_removal(strokes, sand, depths, sigma, device, seed)
     return lifted_by, wiped_extinction(sand, depths, lifted_by >= 0, sigma, device)
 
@@ -268,7 +267,8 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                 runner.run_to(wipe_begin, progress=advance)
                 stats.simulate_s += time.perf_counter() - clock
                 clock = time.perf_counter()
-                lifted_by, kappa = plan_on_the_table(strokes, solver, depths, sigma, device, seed + 2)
+                lifted_by, kappa = plan_on_the_table(strokes, solver.to_particles(), depths, sigma, device,
+                                                     seed + 2)
                 removal.set_plan(lifted_by)
                 view.set_extinction(kappa)
                 solver.set_freeze(sleep > 0.0, 0.0, sleep, math.inf)  # the sand the finger leaves lies still
