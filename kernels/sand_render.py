@@ -9,6 +9,8 @@ over the pixels it reaches, so the splat conserves volume exactly (except for th
 footprint that falls outside the image).
 """
 
+from typing import Any
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -122,26 +124,47 @@ def gather_footprint(
     n: int,
     world_per_pixel: float,
     sigma: float,
-    image: wp.array2d(dtype=float),
-    out: wp.array(dtype=float),
+    image: wp.array2d(dtype=Any),
+    out: wp.array(dtype=Any),
 ):
     """Per particle p < n: out[p] = the mean of ``image`` (H, W) over p's footprint, weighted as
-    ``splat_columns`` spreads it (the adjoint of the splat, per unit of the particle's volume)."""
+    ``splat_columns`` spreads it (the adjoint of the splat, per unit of the particle's volume).
+
+    Generic over the pixel type (float, or vec3 for an RGB image); the row weights are computed once
+    per particle, as in ``splat_columns``."""
     p = wp.tid()
     if p >= n:
         return
     cx = x[p][0] / world_per_pixel
     cy = x[p][1] / world_per_pixel
     f = footprint(cx, cy, sigma, image.shape[0], image.shape[1])
-    weighted = float(0.0)
-    total = float(0.0)
+    if f.j0 > f.j1 or f.i0 > f.i1:
+        return
+    cached = f.j1 - f.j0 < ROW_CACHE
+    ex = RowWeights()
+    sum_x = float(0.0)
+    for j in range(f.j0, f.j1 + 1):
+        e = axis_weight(j, cx, f.base_x, f.k)
+        if cached:
+            ex[j - f.j0] = e
+        sum_x += e
+    weighted = image[f.i0, f.j0] * 0.0
+    sum_y = float(0.0)
     for i in range(f.i0, f.i1 + 1):
         ey = axis_weight(i, cy, f.base_y, f.k)
+        sum_y += ey
+        row = image[i, f.j0] * 0.0
         for j in range(f.j0, f.j1 + 1):
-            e = ey * axis_weight(j, cx, f.base_x, f.k)
-            weighted += e * image[i, j]
-            total += e
-    out[p] = wp.where(total > 0.0, weighted / total, 0.0)
+            e = float(0.0)
+            if cached:
+                e = ex[j - f.j0]
+            else:
+                e = axis_weight(j, cx, f.base_x, f.k)
+            row += e * image[i, j]
+        weighted += ey * row
+    total = sum_x * sum_y
+    if total > 0.0:
+        out[p] = weighted / total
 
 
 @wp.kernel

@@ -9,7 +9,7 @@ from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.lift import CUTOFF_Q, kernel_area, lift_strokes, sampling_density
 from sandwarp.physics.particles import load_particles
-from sandwarp.physics.render import render_top
+from sandwarp.physics.render import Footprints, column_maps, gather_at_particles, render_top
 from sandwarp.render import render_strokes
 from sandwarp.strokes import Strokes, save_strokes
 
@@ -122,3 +122,49 @@ def test_lift_cli_writes_particles_and_refuses_bad_input(tmp_path, capsys):
         assert code == 1 and err.strip().splitlines()[-1].startswith("Error: ")
         assert not target.exists()
     assert sorted(x.name for x in tmp_path.iterdir()) == ["garbage.npz", "particles.npz", "strokes.npz", "wrong.npz"]
+
+
+def _scattered_sand(rng, n=3000, h=24, w=32, wpp=1e-3):
+    positions = np.column_stack([rng.uniform(0, w * wpp, n), rng.uniform(0, h * wpp, n),
+                                 rng.uniform(0, 1e-3, n)]).astype(np.float32)
+    return positions, rng.uniform(0.5e-9, 1.5e-9, n), (h, w), wpp
+
+
+def test_footprint_map_and_its_adjoint_are_transposes(device):
+    rng = np.random.default_rng(3)
+    positions, volumes, size, wpp = _scattered_sand(rng)
+    fp = Footprints(positions, volumes, size, wpp, sigma=0.7, device=device)
+    kappa = rng.uniform(0.0, 2e3, (len(volumes), 3))
+    g = rng.normal(size=size + (3,))
+    depth = fp.depth(kappa)
+    _, reference = column_maps(positions, volumes, kappa, size, wpp, device, 0.7)
+    np.testing.assert_allclose(depth, reference, rtol=1e-5, atol=1e-6)
+    forward, backward = float(np.sum(depth * g)), float(np.sum(kappa * fp.adjoint(g)))
+    assert forward == pytest.approx(backward, rel=1e-4)
+    # the gather serves RGB and single-channel images alike
+    single = gather_at_particles(positions, g[..., 1], wpp, 0.7, device)
+    np.testing.assert_allclose(single * volumes / wpp**2, fp.adjoint(g)[:, 1], rtol=1e-4, atol=1e-6)
+
+
+def test_colour_fit_keeps_a_thin_light_line_in_dark_sand(device, monkeypatch):
+    """Dark sand with a 1-px light line: matching the optical depth at the particles lays the dark
+    sand's footprint over the line; the colour fit lowers the sand beside it and shows the line."""
+    import sandwarp.physics.lift as lift
+
+    rng = np.random.default_rng(4)
+    positions, volumes, size, wpp = _scattered_sand(rng, n=4000)
+    depth = np.full(size + (3,), 5.0)
+    depth[:, 15] = 0.0  # a light line one pixel wide
+    table = np.array([0.95, 0.9, 0.8])
+    picture = table * np.exp(-depth)
+    sigma = 0.7
+
+    def shown(kappa):
+        _, tau = column_maps(positions, volumes, kappa, size, wpp, device, sigma)
+        return table * np.exp(-tau)
+
+    fitted = shown(lift.calibrate_extinction(depth, table, positions, volumes, wpp, device, sigma))
+    monkeypatch.setattr(lift, "COLOUR_FIT_STEPS", 0)
+    pointwise = shown(lift.calibrate_extinction(depth, table, positions, volumes, wpp, device, sigma))
+    assert psnr(fitted, picture) > psnr(pointwise, picture) + 3.0
+    assert fitted[:, 15].mean() > pointwise[:, 15].mean() + 0.1  # the line itself is lighter

@@ -14,17 +14,23 @@ each column cell (side = particle spacing) filled at rest density, so the sand s
 without overlaps.  Wipe strokes (``kind`` 1) lay no sand: they are tool passes over the lifted
 deposits (``physics.wipes``).
 
-Colour: the extinction κ (1/m, per channel, stored per particle in ``Particles.extinction``) is calibrated so
+Colour: the extinction κ (1/m, per channel, stored per particle in ``Particles.extinction``) is fitted so
 the Beer–Lambert render b·exp(−τ) of the particles, τ(x) = Σ_p κ_p V_p W(x − x_p) / w² with the
-renderer's footprint W, reproduces the 2D subtractive render max(b − c·D, 0) of the deposits, i.e. the optical
-depth τ*(x) = −ln(max(b − c·D(x), ε·b)/b) (ε = 1/512, half an 8-bit level, where the 2D render
+renderer's footprint W, reproduces the 2D subtractive render C = max(b − c·D, 0) of the deposits, whose
+optical depth is τ*(x) = −ln(max(C(x), ε·b)/b) (ε = 1/512, half an 8-bit level, where the 2D render
 saturates to black).  A particle at x first gets κ = τ*(x) / D(x), D the particles' own column
 (so the sampling noise of D cancels), then ``CALIBRATION_STEPS`` multiplicative corrections
-κ ← κ · τ*(x_p) / τ(x_p), each factor and the total change kept within ``CALIBRATION_RANGE``.
-The two renders agree to first order anyway (κ → c/(b h) · α/ρ for thin sand); the calibration
-also removes the exp-versus-linear difference of thick sand and most of the sampling noise, so
-the lifted sand before any step looks like the 2D picture.  The darkness then travels with the
-sand when it is smeared or piled.
+κ ← κ · τ*(x_p) / τ(x_p), each factor and the total change kept within ``CALIBRATION_RANGE``: the
+optical depth is matched at the particles.  That blurs what is narrower than the footprint, and
+dark sand beside a light line 1–2 px wide lays its optical depth over the line.  So the colours are
+then fitted to the picture itself: ``COLOUR_FIT_STEPS`` Adam steps on ln κ minimise the squared
+colour error Σ_x,c (b_c e^{−τ_c(x)} − C_c(x))² (what PSNR measures), each κ kept within
+``COLOUR_FIT_RANGE`` of its point calibration; the gradient is the footprint map's adjoint
+(``render.Footprints``).  In black sand, where the colour no longer changes with τ, the fit lowers
+the sand beside light marks to what still reads as black (2-core CPU, 128-px preview fits, 80k
+particles, the lifted sand at rest with the wipes' removal against the target: light lines on dark
+24.66 → 29.64 dB, hubble_deep_field 24.94 → 28.34, chelsea 33.39 → 36.19).  The darkness then
+travels with the sand when it is smeared or piled.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from sandwarp.errors import SandwarpError
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
-from sandwarp.physics.render import column_maps, footprint_sigma, optical_depth_of
+from sandwarp.physics.render import Footprints, column_maps, footprint_sigma, optical_depth_of
 from sandwarp.physics.wipes import wipe_edits
 from sandwarp.render import density_to_rgb, render_density
 from sandwarp.resources import check_memory
@@ -48,6 +54,10 @@ _FLOOR = math.exp(-0.5 * CUTOFF_Q)
 _G2 = 1.32471795724474602596  # plastic number g (g³ = g + 1): the R2 sequence steps by (1/g, 1/g²)
 CALIBRATION_STEPS = 3  # multiplicative refinements of the extinction
 CALIBRATION_RANGE = (1.0 / 3.0, 3.0)  # bounds on each refinement factor and on the total change
+COLOUR_FIT_STEPS = 60  # Adam steps of the colour fit
+COLOUR_FIT_RATE = 0.1  # its step, in ln κ
+COLOUR_FIT_RANGE = 10.0  # the colour fit keeps κ within [κ₀ / R, R · κ₀], κ₀ the point calibration's
+_ADAM_BETAS = (0.9, 0.999)
 R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
 LIFT_BYTES_PER_PARTICLE = 450  # peak host memory of a lift per particle of its budget (measured, 1.6M particles)
 
@@ -118,26 +128,54 @@ def _bilinear(image: np.ndarray, xy_px: np.ndarray) -> np.ndarray:
             + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1]))
 
 
-def calibrate_extinction(optical_depth: np.ndarray, positions: np.ndarray, volumes: np.ndarray,
-                         world_per_pixel: float, device: str = "cpu", sigma: float | None = None) -> np.ndarray:
-    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) whose Beer–Lambert top view has the (H, W, 3)
-    ``optical_depth`` (see the module's rule: κ = τ*/D at each particle, then ``CALIBRATION_STEPS``
-    bounded multiplicative corrections)."""
+def calibrate_extinction(optical_depth: np.ndarray, background, positions: np.ndarray, volumes: np.ndarray,
+                         world_per_pixel: float, device: str = "cpu", sigma: float | None = None,
+                         fixed_depth: np.ndarray | None = None) -> np.ndarray:
+    """(M, 3) κ (1/m) of particles ((M, 3) m, (M,) m³) whose Beer–Lambert top view on the table colour b
+    (3,) has the (H, W, 3) ``optical_depth``, over the optical depth ``fixed_depth`` (H, W, 3) other sand
+    lays there (default none).  See the module's rule: κ = τ*/D at each particle, ``CALIBRATION_STEPS``
+    bounded multiplicative corrections, then the colour fit (``fit_extinction``)."""
     size = optical_depth.shape[:2]
     if sigma is None:
         sigma = footprint_sigma(positions, size, world_per_pixel)
+    fixed = np.zeros(optical_depth.shape) if fixed_depth is None else np.asarray(fixed_depth, np.float64)
+    own = np.maximum(optical_depth - fixed, 0.0)
     xy_px = positions[:, :2].astype(np.float64) / world_per_pixel
-    wanted = np.stack([_bilinear(optical_depth[..., ch], xy_px) for ch in range(3)], axis=1)
+    wanted = np.stack([_bilinear(own[..., ch], xy_px) for ch in range(3)], axis=1)
     column, _ = column_maps(positions, volumes, np.zeros((len(volumes), 3)), size, world_per_pixel, device, sigma)
     first = wanted / np.maximum(_bilinear(column.astype(np.float64), xy_px), 1e-12)[:, None]
     kappa = first
     lo, hi = CALIBRATION_RANGE
+    footprints = Footprints(positions, volumes, size, world_per_pixel, sigma, device)
     for _ in range(CALIBRATION_STEPS):
-        _, depth = column_maps(positions, volumes, kappa, size, world_per_pixel, device, sigma)
-        got = np.stack([_bilinear(depth[..., ch].astype(np.float64), xy_px) for ch in range(3)], axis=1)
+        depth = footprints.depth(kappa)
+        got = np.stack([_bilinear(depth[..., ch], xy_px) for ch in range(3)], axis=1)
         factor = np.where(got > 1e-9, wanted / np.maximum(got, 1e-9), 1.0)
         kappa = np.clip(kappa * np.clip(factor, lo, hi), first * lo, first * hi)
-    return kappa
+    return fit_extinction(np.exp(-optical_depth), background, footprints, kappa, fixed)
+
+
+def fit_extinction(picture: np.ndarray, background, footprints: Footprints, kappa: np.ndarray,
+                   fixed_depth: np.ndarray) -> np.ndarray:
+    """(M, 3) κ (1/m) minimising Σ_x,c b_c² (e^{−τ_c(x) − τ_f,c(x)} − P_c(x))² by ``COLOUR_FIT_STEPS``
+    Adam steps on ln κ from ``kappa`` (M, 3), each κ kept within ``COLOUR_FIT_RANGE`` of its start.
+
+    ``picture`` (H, W, 3): the wanted colour as a share P = C/b of the table's; τ = ``footprints``' depth
+    of κ; τ_f: ``fixed_depth`` (H, W, 3), laid by sand that is not fitted."""
+    b2 = np.square(np.asarray(background, np.float64)).reshape(1, 1, 3)
+    bound = math.log(COLOUR_FIT_RANGE)
+    beta1, beta2 = _ADAM_BETAS
+    log_scale = np.zeros(kappa.shape)
+    mean, second = np.zeros(kappa.shape), np.zeros(kappa.shape)
+    for step in range(1, COLOUR_FIT_STEPS + 1):
+        fitted = kappa * np.exp(log_scale)
+        shown = np.exp(-footprints.depth(fitted) - fixed_depth)
+        grad = footprints.adjoint(-2.0 * b2 * (shown - picture) * shown) * fitted  # ∂/∂ ln κ
+        mean = beta1 * mean + (1.0 - beta1) * grad
+        second = beta2 * second + (1.0 - beta2) * grad * grad
+        rate = COLOUR_FIT_RATE * math.sqrt(1.0 - beta2**step) / (1.0 - beta1**step)
+        log_scale = np.clip(log_scale - rate * mean / (np.sqrt(second) + 1e-30), -bound, bound)
+    return kappa * np.exp(log_scale)
 
 
 def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.ndarray, world_per_pixel: float,
@@ -146,8 +184,8 @@ def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.n
     of the deposits (the sand laid; wipes act on the sand later, as tool passes)."""
     deposits = np.flatnonzero(strokes.kind == DEPOSIT)
     target = density_to_rgb(render_density(strokes, device, subset=deposits), strokes)
-    return calibrate_extinction(optical_depth_of(target, strokes.background), positions, volumes, world_per_pixel,
-                                device, sigma)
+    return calibrate_extinction(optical_depth_of(target, strokes.background), strokes.background, positions, volumes,
+                                world_per_pixel, device, sigma)
 
 
 def wiped_extinction(particles: Particles, depths: tuple[np.ndarray, np.ndarray], lifted: np.ndarray,
@@ -162,18 +200,20 @@ def wiped_extinction(particles: Particles, depths: tuple[np.ndarray, np.ndarray]
     deposits, wiped = depths
     kappa = particles.extinction.astype(np.float64).copy()
     stay = ~np.asarray(lifted, bool)
+    table = particles.background
     if stay.any():
-        kappa[stay] = calibrate_extinction(wiped, particles.positions[stay], particles.volumes[stay], wpp, device, sigma)
+        kappa[stay] = calibrate_extinction(wiped, table, particles.positions[stay], particles.volumes[stay], wpp,
+                                           device, sigma)
     if (~stay).any():
         _, left = column_maps(particles.positions[stay], particles.volumes[stay], kappa[stay], size, wpp, device, sigma)
-        kappa[~stay] = calibrate_extinction(np.maximum(deposits - left, 0.0), particles.positions[~stay],
-                                            particles.volumes[~stay], wpp, device, sigma)
+        kappa[~stay] = calibrate_extinction(deposits, table, particles.positions[~stay], particles.volumes[~stay],
+                                            wpp, device, sigma, fixed_depth=left)
     return kappa.astype(np.float32)
 
 
 def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_width: float = 0.3,
                  thickness: float = 1.0e-3, height: float = 0.02, material: SandMaterial | None = None,
-                 device: str = "cpu") -> Particles:
+                 device: str = "cpu", footprint: float = 1.0) -> Particles:
     """Lift fitted strokes to sand particles at rest on the light table.
 
     Args:
@@ -185,6 +225,8 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
         height: room above the table the grid must give (m); more is added for tall sand.
         material: the sand (default dry sand).
         device: for the calibration render.
+        footprint: the top view's footprint σ the colours are fitted for, as a share of
+            ``render.footprint_sigma``'s for these particles (in (0, 4]).
 
     Returns:
         Particles with the grid cell dx = twice the particle spacing (≈ 8 particles per filled cell).
@@ -193,8 +235,8 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     if budget < 1:
         raise SandwarpError(f"lift: budget must be ≥ 1, got {budget}")
     check_lift_memory(budget)
-    if not (canvas_width > 0 and thickness > 0 and height > 0):
-        raise SandwarpError("lift: canvas_width, thickness and height must be positive")
+    if not (canvas_width > 0 and thickness > 0 and height > 0 and 0 < footprint <= 4):
+        raise SandwarpError("lift: canvas_width, thickness and height must be positive, footprint in (0, 4]")
     if np.any(strokes.background <= 0):
         raise SandwarpError("lift: the light table colour (background) must be above 0 in every channel: sand on "
                             "a black table has no colour to calibrate")
@@ -237,7 +279,8 @@ def lift_strokes(strokes: Strokes, budget: int = 250_000, seed: int = 0, canvas_
     domain = Domain.around_canvas((strokes.height, strokes.width), wpp, dx, max(height, 3.0 * float(z.max())))
     domain.validate()
     positions = np.column_stack([xy, z]).astype(np.float32)
-    kappa = calibrated_extinction(strokes, positions, volumes, wpp, device)
+    sigma = footprint * footprint_sigma(positions, (strokes.height, strokes.width), wpp)
+    kappa = calibrated_extinction(strokes, positions, volumes, wpp, device, sigma)
     particles = Particles(
         positions=positions, velocities=np.zeros((m, 3), np.float32), volumes=volumes.astype(np.float32),
         stroke=stroke_of[kernel].astype(np.int32), gaussian=kernel.astype(np.int32),

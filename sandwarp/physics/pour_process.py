@@ -71,7 +71,7 @@ import numpy as np
 
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import SimConfig
-from sandwarp.physics.lift import calibrated_extinction, lift_strokes, wiped_extinction
+from sandwarp.physics.lift import lift_strokes, wiped_extinction
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
@@ -222,15 +222,12 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     frame_pixel = canvas_width / frame_size[1]
     budget = budget if budget is not None else default_budget(frame_size, device)
     clock = time.perf_counter()
-    lifted = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
-                          device=device)
     wiping = strokes.n_wipes > 0
-    sigma = footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
-    sigma *= wipe_footprint if wiping else 1.0
-    if wiping:  # the deposits' colours for this footprint; the wipes' plan waits for the sand to land
-        depths = wipe_depths(strokes, device)
-        lifted = replace(lifted, extinction=calibrated_extinction(strokes, lifted.positions, lifted.volumes,
-                                                                  lifted.domain.world_per_pixel, device, sigma))
+    share = wipe_footprint if wiping else 1.0
+    lifted = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
+                          device=device, footprint=share)
+    sigma = share * footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
+    depths = wipe_depths(strokes, device) if wiping else None  # the wipes' plan waits for the sand to land
     rng = np.random.default_rng(seed + 1)
     times = release_times(strokes, lifted, pour_seconds, rng)
     order = np.argsort(times, kind="stable")
