@@ -82,8 +82,8 @@ def test_physical_process_wipes_the_lines_into_the_poured_sand():
     assert line > unwiped[22:26, 10:54].mean() + 0.15
     assert psnr(last, picture) > psnr(unwiped, picture) + 2.0
     assert stats.particles > 0 and stats.steps > 0
-    with pytest.raises(SandwarpError, match="wipe_footprint"):
-        next(physical_process_frames(s, frames=2, progress=False, wipe_footprint=0.0))
+    with pytest.raises(SandwarpError, match="footprint"):
+        next(physical_process_frames(s, frames=2, progress=False, footprint=0.0))
 
 
 def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():

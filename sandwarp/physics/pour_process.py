@@ -37,11 +37,13 @@ Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pi
   against the 2D fit's PSNR: light lines on dark −3.81 → −1.26 dB, a starfield −2.52 → −1.08,
   chelsea −1.87 → −0.42, than at 1.5-pixel cells and 20k particles; the 4-s chelsea video takes
   30 s instead of 43);
-- footprint: ``render.footprint_sigma`` of the lifted sand, times ``WIPE_FOOTPRINT`` when there are
-  wipes: light lines and stars cut into dark sand are as narrow as the wipes' kernels, and the
-  wider footprint lays the sand beside them over them (2-core CPU, 128-px fits, CPU budget, the
-  last frame against the target: light lines +2.25 dB, a starfield +0.26, chelsea +0.02; without
-  wipes the narrower footprint shows the sampling of moved sand, chelsea −0.5);
+- footprint: ``render.footprint_sigma`` of the lifted sand (σ ∝ the particles' spacing), the same with
+  and without wipes now that the colours are fitted to the picture: where the colours were only
+  matched at the particles, light marks cut into dark sand wanted a footprint 0.75 as wide as photographs
+  did (the wider one laid the dark sand beside a line over it), and the colour fit lowers that sand
+  instead (2-core CPU, 128-px preview fits, CPU budget, the lifted sand at rest against the target:
+  light lines on dark 24.66 → 30.5 dB, a starfield 29.06 → 37.7, hubble_deep_field 24.94 → 29.0,
+  chelsea 33.39 → 36.2);
 - grid height: the waiting sand's top plus ``HEADROOM_CELLS`` cells (sand falling from rest
   never rises above where it started).
 
@@ -90,7 +92,6 @@ HEADROOM_CELLS = 2  # grid cells above the top of the waiting sand
 SLEEP_FRACTION = 0.5  # sleeping threshold, as a fraction of one step's gravity impulse g·dt
 WAKE_FRACTION = 2.0  # the threshold that wakes sleeping sand, the same way
 RELEASE_SPEED = 0.05  # m/s, downward: the sand leaving the artist's fingers
-WIPE_FOOTPRINT = 0.75  # the top view's footprint σ when there are wipes, as a share of ``footprint_sigma``'s
 POUR_SECONDS = {"cpu": 0.25, "cuda": 1.0}  # default pouring time, s
 SETTLE_SECONDS = {"cpu": 0.1, "cuda": 0.2}  # default settling time after the last stroke, s
 
@@ -183,7 +184,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                             seed: int = 0, pour_seconds: float | None = None, settle_seconds: float | None = None,
                             pour_height: float = 0.005, config: SimConfig = SimConfig(), canvas_width: float = 0.3,
                             thickness: float = 1e-3, progress: bool = True, size: int | None = None,
-                            stats: PourStats | None = None, wipe_footprint: float = WIPE_FOOTPRINT
+                            stats: PourStats | None = None, footprint: float = 1.0
                             ) -> Iterator[np.ndarray]:
     """Yield ``frames`` (H, W, 3) float32 frames of the strokes' sand poured in drawing order.
 
@@ -206,27 +207,25 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
             budget and the grid cell (see the module's rules).
         stats: filled with the particle count, grid, steps and the time spent lifting,
             simulating and rendering as the frames are drawn.
-        wipe_footprint: the top view's footprint σ when the strokes have wipes, as a share of
-            ``footprint_sigma``'s (without wipes it is ``footprint_sigma``'s own).
+        footprint: the top view's footprint σ as a share of ``render.footprint_sigma``'s.
     """
     kind = _kind(device)
     pour_seconds = pour_seconds if pour_seconds is not None else POUR_SECONDS[kind]
     settle_seconds = settle_seconds if settle_seconds is not None else SETTLE_SECONDS[kind]
     if frames < 2:
         raise SandwarpError("physical process: need at least 2 frames")
-    if not (pour_seconds > 0 and settle_seconds >= 0 and pour_height > 0 and 0 < wipe_footprint <= 4):
+    if not (pour_seconds > 0 and settle_seconds >= 0 and pour_height > 0 and 0 < footprint <= 4):
         raise SandwarpError("physical process: pour_seconds and pour_height must be > 0, settle_seconds ≥ 0, "
-                            "wipe_footprint in (0, 4]")
+                            "footprint in (0, 4]")
     stats = stats if stats is not None else PourStats()
     frame_size = output_size(strokes, size)
     frame_pixel = canvas_width / frame_size[1]
     budget = budget if budget is not None else default_budget(frame_size, device)
     clock = time.perf_counter()
     wiping = strokes.n_wipes > 0
-    share = wipe_footprint if wiping else 1.0
     lifted = lift_strokes(strokes, budget=budget, seed=seed, canvas_width=canvas_width, thickness=thickness,
-                          device=device, footprint=share)
-    sigma = share * footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
+                          device=device, footprint=footprint)
+    sigma = footprint * footprint_sigma(lifted.positions, lifted.domain.image_size, lifted.domain.world_per_pixel)
     depths = wipe_depths(strokes, device) if wiping else None  # the wipes' plan waits for the sand to land
     rng = np.random.default_rng(seed + 1)
     times = release_times(strokes, lifted, pour_seconds, rng)

@@ -27,18 +27,25 @@ def optical_depth_of(rgb: np.ndarray, background) -> np.ndarray:
     return -np.log(np.maximum(np.asarray(rgb, np.float64), SATURATION * b) / np.maximum(b, 1e-12))
 
 
+FOOTPRINT_SCALE = 1.2  # footprint σ (px) at one particle per covered pixel; σ falls as the spacing, n^(−1/2)
+FOOTPRINT_RANGE = (0.3, 4.0)  # px
+
+
 def footprint_sigma(positions: np.ndarray, image_size: tuple[int, int], world_per_pixel: float) -> float:
-    """Splat footprint σ (px) for a particle set: 1.25 · n^(−1/4) with n the mean number of particles
-    per pixel that holds sand, clamped to [0.45, 4] px — wide enough to hide the sampling, narrow
-    enough to keep detail (fitted to the best σ of lifted fits of a photograph at 2–18 particles per
-    pixel).  Fix it once per video, or frames flicker."""
+    """Splat footprint σ (px) for a particle set: ``FOOTPRINT_SCALE`` · n^(−1/2), the mean horizontal
+    spacing of the particles, with n the mean number of particles per pixel that holds sand, clamped
+    to ``FOOTPRINT_RANGE``.  Wide enough to close the gaps between particles, narrow enough to keep
+    detail once the colours are fitted to the picture (``lift``): fitted to the best σ of the lifted
+    sand of 128-px preview fits of four photographs and two scenes with light marks in dark sand, at
+    1.7, 5 and 25 particles per pixel (best 0.7–0.9, 0.45–0.55 and ≤ 0.35 px; smooth pictures take a
+    wider one, line art a narrower one).  Fix it once per video, or frames flicker."""
     h, w = image_size
     if positions.shape[0] == 0:
         return 1.0
     j = np.clip((positions[:, 0] / world_per_pixel).astype(np.int64), 0, w - 1)
     i = np.clip((positions[:, 1] / world_per_pixel).astype(np.int64), 0, h - 1)
     covered = np.count_nonzero(np.bincount(i * w + j, minlength=h * w))
-    return float(np.clip(1.25 * (positions.shape[0] / covered) ** -0.25, 0.45, 4.0))
+    return float(np.clip(FOOTPRINT_SCALE * (positions.shape[0] / covered) ** -0.5, *FOOTPRINT_RANGE))
 
 
 def _splat(x: wp.array, volume: wp.array, extinction: wp.array, n: int, world_per_pixel: float, sigma: float,
