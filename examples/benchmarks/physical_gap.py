@@ -15,12 +15,12 @@ both against the stylized target the fit used, their gap (asked of a process wit
 from the motion, the PSNR against the target of the lifted sand at rest where it was lifted,
 with the wipes' removal plan applied in place (``static_psnr_db``).  Defaults: 128 px,
 400 strokes, 1200 iterations: the ``preview`` preset's fit (what ``sandwarp fit`` gives on a CPU)
-at 128 px.  A weaker fit hides the gap (2-core CPU, the CPU budget): at 200 strokes and 300
-iterations light_lines loses 1.26 dB, starfield 1.08, chelsea 0.41 and hubble_deep_field 0.48;
-at these defaults light_lines loses 13.16 dB (2D 38.01, physical 24.85) and starfield 9.70, and at
-450 strokes chelsea 3.58 and hubble_deep_field 5.30, nearly all of it already in the lifted sand at
-rest (sampling, not motion).  More particles close it where the detail is not line art: chelsea at
-``--budget 320000`` loses 0.70 dB.
+at 128 px.  Measured (2-core CPU, the CPU budget, gaps against the 2D fit): chelsea −0.15 dB
+(11 wipes), hubble_deep_field −0.55 (161), starfield −1.39 (100) and light_lines −7.18 (74; 2D
+38.01 dB, static 30.39), nearly all of it already in the lifted sand at rest (sampling, not
+motion); the thin light lines want more particles than the CPU's 80k (their lifted sand stands at
+37.5 dB at 320k).  Before the colours were fitted to the picture (``lift.fit_extinction``) the
+gaps were −3.58, −5.30, −9.70 and −13.16 dB.
 """
 
 from __future__ import annotations
