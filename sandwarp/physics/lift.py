@@ -59,7 +59,7 @@ COLOUR_FIT_RATE = 0.1  # its step, in ln κ
 COLOUR_FIT_RANGE = 10.0  # the colour fit keeps κ within [κ₀ / R, R · κ₀], κ₀ the point calibration's
 _ADAM_BETAS = (0.9, 0.999)
 R2_STEP = np.array([1.0 / _G2, 1.0 / _G2**2])
-LIFT_BYTES_PER_PARTICLE = 450  # peak host memory of a lift per particle of its budget (measured, 1.6M particles)
+LIFT_BYTES_PER_PARTICLE = 600  # peak host memory of a lift per particle of its budget (measured: 585 B at 711k particles)
 
 
 def check_lift_memory(budget: int, fix: str = "lower --budget") -> None:
