@@ -86,6 +86,28 @@ def test_physical_process_wipes_the_lines_into_the_poured_sand():
         next(physical_process_frames(s, frames=2, progress=False, footprint=0.0))
 
 
+def test_the_wipe_phase_skips_the_steps_of_sleeping_sand_and_shows_what_stepping_would(monkeypatch):
+    """Once the poured sand is all asleep and nothing can wake it, the drawing process takes the wipes'
+    stops without stepping (``EditRunner.run_to``'s static); the frames are those of the stepped run."""
+    from sandwarp.physics import pour_process
+    from sandwarp.physics.pour_process import PourStats, physical_process_frames
+    from sandwarp.physics.runner import EditRunner
+
+    s = dark_field_with_light_lines()
+    s = s.with_order(drawing_order(s))
+    skipped, stepped = PourStats(), PourStats()
+    fast = list(physical_process_frames(s, frames=8, budget=6000, progress=False, stats=skipped))
+    run_to = EditRunner.run_to
+    monkeypatch.setattr(pour_process.EditRunner, "run_to",
+                        lambda self, t, should_pause=None, progress=None, static=False:
+                        run_to(self, t, should_pause, progress, False))
+    slow = list(physical_process_frames(s, frames=8, budget=6000, progress=False, stats=stepped))
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert skipped.steps < 0.8 * stepped.steps, (skipped.steps, stepped.steps)
+    assert fast[-1][23:26, 10:54].mean() > fast[-1][28:33, 10:54].mean() + 0.15  # the lines were still wiped
+
+
 def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
     from sandwarp.physics.lift import lift_strokes
     from sandwarp.physics.particles import load_particles, save_particles

@@ -259,6 +259,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
     def advance(now: float) -> None:
         bar.update(round(min(now, total), 6) - bar.n)
 
+    still = False  # the sand is a fixed point of the steps (``EditRunner.run_to``'s static)
     try:
         for t in frame_times:
             clock = time.perf_counter()
@@ -273,7 +274,9 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                 solver.set_freeze(sleep > 0.0, 0.0, sleep, math.inf)  # the sand the finger leaves lies still
                 stats.lift_s += time.perf_counter() - clock
                 clock = time.perf_counter()
-            runner.run_to(float(t), progress=advance)
+            runner.run_to(float(t), progress=advance, static=still)
+            if removal is not None and removal.lifted_by is not None and not still and sleep > 0.0:
+                still = not solver.velocities().any()  # all asleep, none to wake: the steps would change nothing
             stats.steps = solver.steps
             stats.simulate_s += time.perf_counter() - clock
             clock = time.perf_counter()

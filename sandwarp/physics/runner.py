@@ -99,14 +99,22 @@ class EditRunner:
         self.control.apply(self.solver, self.time, self.time, self.seed + self.stop)
 
     def run_to(self, t: float, should_pause: Callable[[], bool] | None = None,
-               progress: Callable[[float], None] | None = None) -> bool:
+               progress: Callable[[float], None] | None = None, static: bool = False) -> bool:
         """Run to ``t`` (s, rounded to 1 ns) through every stop before it; True once there.
 
         ``progress(clock)`` is called after every solver batch; when ``should_pause()`` is then true
         it returns False between two batches, and a later call goes on from there to the same result.
+        ``static``: the caller knows the sand is a fixed point of the steps (all of it held still by a
+        freeze nothing wakes, as the drawing process's once the wipes begin): the stops are taken and
+        the control acts at each, but the solver's clock moves on without stepping
+        (``MPMSolver.skip_to``).
         """
         for s in stops_between(self.control, self.time, t):
-            if not self.solver.advance(s, progress, should_pause):
+            if static:
+                self.solver.skip_to(s)
+                if progress is not None:
+                    progress(s)
+            elif not self.solver.advance(s, progress, should_pause):
                 return False
             self.stop += 1
             self.control.apply(self.solver, self.time, s, self.seed + self.stop)

@@ -316,6 +316,13 @@ class MPMSolver:
             if should_pause is not None and should_pause():
                 return False
 
+    def skip_to(self, t_stop: float) -> None:
+        """Move the clock to ``t_stop`` (s) without stepping: only for a state its steps leave as it is,
+        every active particle held still by a freeze that nothing wakes (``EditRunner.run_to``'s
+        ``static``).  The step count stays."""
+        if t_stop > self.time:
+            self.clock.assign(np.array([t_stop], dtype=np.float32))
+
     @property
     def time(self) -> float:
         """Simulated time, s."""
