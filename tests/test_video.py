@@ -332,10 +332,11 @@ def test_pour_grid_follows_the_video_pixels_and_released_sand_falls_while_sand_s
 
     from sandwarp.physics.config import SimConfig
     from sandwarp.physics.lift import lift_strokes
-    from sandwarp.physics.pour_process import CELL_PIXELS, default_budget, pour_domain, sleep_speed
+    from sandwarp.physics.pour_process import CELL_PIXELS, MAX_PARTICLES, default_budget, pour_domain, sleep_speed
     from sandwarp.physics.solver import MPMSolver
 
-    assert default_budget((85, 128), "cpu") == 80_000 and default_budget((10, 10), "cpu") == 1_600
+    assert default_budget((85, 128), "cpu") == 16 * 85 * 128 and default_budget((10, 10), "cpu") == 1_600
+    assert default_budget((256, 256), "cpu") == MAX_PARTICLES["cpu"] < 16 * 256 * 256
     assert default_budget((85, 128), "cuda:0") == 16 * 85 * 128 and default_budget((2000, 2000), "cuda:0") == 10**6
     s = make_strokes(n=6)
     lifted = lift_strokes(s, budget=3000)

@@ -15,12 +15,12 @@ both against the stylized target the fit used, their gap (asked of a process wit
 from the motion, the PSNR against the target of the lifted sand at rest where it was lifted,
 with the wipes' removal plan applied in place (``static_psnr_db``).  Defaults: 128 px,
 400 strokes, 1200 iterations: the ``preview`` preset's fit (what ``sandwarp fit`` gives on a CPU)
-at 128 px.  Measured (2-core CPU, the CPU budget, gaps against the 2D fit): chelsea −0.15 dB
-(11 wipes), hubble_deep_field −0.55 (161), starfield −1.39 (100) and light_lines −7.18 (74; 2D
-38.01 dB, static 30.39), nearly all of it already in the lifted sand at rest (sampling, not
-motion); the thin light lines want more particles than the CPU's 80k (their lifted sand stands at
-37.5 dB at 320k).  Before the colours were fitted to the picture (``lift.fit_extinction``) the
-gaps were −3.58, −5.30, −9.70 and −13.16 dB.
+at 128 px.  Measured (2-core CPU, the CPU budget: 155–159k particles; gaps against the 2D fit):
+chelsea −0.04 dB (11 wipes), hubble_deep_field −0.02 (161), starfield −0.40 (100) and light_lines
+−1.95 (74; 2D 38.01 dB, static 35.96), nearly all of it already in the lifted sand at rest
+(sampling, not motion).  At the earlier CPU budget of 80k particles (64–71k lifted) they were
+−0.15, −0.55, −1.39 and −7.18 dB, and before the colours were fitted to the picture
+(``lift.fit_extinction``) −3.58, −5.30, −9.70 and −13.16 dB.
 """
 
 from __future__ import annotations

@@ -15,7 +15,11 @@ the landing moved it), and the sand is recoloured to it; from then on sand at re
 (no sand lands any more, and the step of sand the finger leaves, a millimetre on the glass, is
 stable, though on a grid whose cell is wider than it is high it would creep into the line; 2-core
 CPU, light lines at 45k particles: +1.4 dB, at the CPU budget +0.9).  Then the sand settles for
-``settle_seconds``.
+``settle_seconds``.  Once every grain sleeps (the process checks every ``STILL_CHECK_SECONDS``
+from the wipes' start), nothing can move any more, and the wipes' stops are taken without
+stepping (``EditRunner.run_to``'s static): the frames are those a stepped run gives, and the
+wipes cost no steps (2-core CPU, hubble_deep_field with 161 wipes: the process 42 → 15 s at 63k
+particles).
 Frames are top-down Beer–Lambert renders, evenly spaced in simulated time from the empty table to
 the settled sand, whose last frame still reads as the picture.  They are drawn at the strokes'
 size, where the sand's colour is calibrated (``lift.calibrated_extinction``, and with wipes
@@ -26,8 +30,9 @@ footprint rule is fitted there), and resized to the video's size.
 Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pixel):
 
 - particles: ``PARTICLES_PER_PIXEL`` · W · H, at most ``MAX_PARTICLES`` of the device (the
-  sampling noise of lifted sand falls 2–3 dB per doubling of the particles; at 16 a pixel a
-  lifted photograph fit is ≈ 37 dB from its 2D picture);
+  sampling noise of lifted sand falls 2–3 dB per doubling of the particles; thin light lines in
+  dark sand need the most: 2-core CPU, 128-px preview fits, the lifted light lines at rest stand
+  30.4 dB from the target at 64k particles and 36.0 at 159k, their 2D fit 38.0);
 - grid cell: dx = max(the lift's two particle spacings, ``CELL_PIXELS`` · w of the device): finer
   cells resolve motion the video cannot show, while the steps grow as 1/dx (CFL) and the nodes as
   1/dx³.  The top view draws the particles, not the grid, and in the drawing process the grid
@@ -41,9 +46,9 @@ Sizes follow the video's pixels (W × H frames, w = canvas width / W metres a pi
   and without wipes now that the colours are fitted to the picture: where the colours were only
   matched at the particles, light marks cut into dark sand wanted a footprint 0.75 as wide as photographs
   did (the wider one laid the dark sand beside a line over it), and the colour fit lowers that sand
-  instead (2-core CPU, 128-px preview fits, CPU budget, the lifted sand at rest against the target:
-  light lines on dark 24.66 → 30.5 dB, a starfield 29.06 → 37.7, hubble_deep_field 24.94 → 29.0,
-  chelsea 33.39 → 36.2);
+  instead (2-core CPU, 128-px preview fits, 80k particles, the lifted sand at rest against the
+  target: light lines on dark 24.66 → 30.4 dB, a starfield 29.06 → 37.3, hubble_deep_field
+  24.94 → 28.8, chelsea 33.39 → 36.1);
 - grid height: the waiting sand's top plus ``HEADROOM_CELLS`` cells (sand falling from rest
   never rises above where it started).
 
@@ -77,7 +82,7 @@ from sandwarp.physics.lift import lift_strokes, wiped_extinction
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.images import resize_long_side
 from sandwarp.physics.render import TopView, footprint_sigma
-from sandwarp.physics.runner import Controls, EditRunner, Releases
+from sandwarp.physics.runner import STOP_DIGITS, Controls, EditRunner, Releases
 from sandwarp.physics.solver import MPMSolver
 from sandwarp.physics.wipes import WipeRemoval, plan_wipe_removal, wipe_depths, wipe_windows
 from sandwarp.progress import progress_bar
@@ -86,12 +91,13 @@ from sandwarp.video import output_size
 
 CONTROL_DT = 0.005  # s between releases of waiting sand (a few CUDA-graph launches at fine grids)
 PARTICLES_PER_PIXEL = 16  # default budget per video pixel (capped by MAX_PARTICLES)
-MAX_PARTICLES = {"cpu": 80_000, "cuda": 1_000_000}  # default budget cap per device kind
+MAX_PARTICLES = {"cpu": 200_000, "cuda": 1_000_000}  # default budget cap per device kind (CPU: a 4-s 128-px video in < 60 s)
 CELL_PIXELS = {"cpu": 4.0, "cuda": 1.5}  # the grid cell is at least this many video pixels, per device kind
 HEADROOM_CELLS = 2  # grid cells above the top of the waiting sand
 SLEEP_FRACTION = 0.5  # sleeping threshold, as a fraction of one step's gravity impulse g·dt
 WAKE_FRACTION = 2.0  # the threshold that wakes sleeping sand, the same way
 RELEASE_SPEED = 0.05  # m/s, downward: the sand leaving the artist's fingers
+STILL_CHECK_SECONDS = 0.01  # simulated s between the checks whether the wiped sand is all asleep
 POUR_SECONDS = {"cpu": 0.25, "cuda": 1.0}  # default pouring time, s
 SETTLE_SECONDS = {"cpu": 0.1, "cuda": 0.2}  # default settling time after the last stroke, s
 
@@ -194,7 +200,7 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
         device: ``"cpu"`` or ``"cuda:N"``.
         budget, seed, canvas_width, thickness: passed to ``lift_strokes`` (budget default:
             ``default_budget`` of the frame size: 16 particles a pixel, at most 1M on a GPU and
-            80k on the CPU).
+            200k on the CPU).
         pour_seconds: simulated time over which all strokes are poured, s (each stroke takes
             about pour_seconds / n_strokes, strokes overlapping slightly; default 1 s on a GPU,
             0.25 s on the CPU).
@@ -274,9 +280,12 @@ def physical_process_frames(strokes: Strokes, frames: int = 90, device: str = "c
                 solver.set_freeze(sleep > 0.0, 0.0, sleep, math.inf)  # the sand the finger leaves lies still
                 stats.lift_s += time.perf_counter() - clock
                 clock = time.perf_counter()
-            runner.run_to(float(t), progress=advance, static=still)
-            if removal is not None and removal.lifted_by is not None and not still and sleep > 0.0:
-                still = not solver.velocities().any()  # all asleep, none to wake: the steps would change nothing
+            target = round(float(t), STOP_DIGITS)
+            while removal is not None and removal.lifted_by is not None and sleep > 0.0 and not still \
+                    and runner.time < target:  # in short runs until all the sand sleeps: none can wake any more
+                runner.run_to(min(target, runner.time + STILL_CHECK_SECONDS), progress=advance)
+                still = not solver.velocities().any()
+            runner.run_to(float(t), progress=advance, static=still)  # once still, the steps change nothing
             stats.steps = solver.steps
             stats.simulate_s += time.perf_counter() - clock
             clock = time.perf_counter()
