@@ -61,6 +61,38 @@ def axis_weight(pixel: int, centre: float, base: float, k: float) -> float:
     return wp.exp(-(d * d - base) * k)
 
 
+@wp.struct
+class Columns:
+    """The footprint's Gaussian along x for its columns j0…j1: ``weights[j − j0]`` when ``cached`` (at
+    most ``ROW_CACHE`` columns), and their sum."""
+
+    weights: RowWeights
+    cached: int
+    total: float
+
+
+@wp.func
+def column_weights(f: Footprint, cx: float) -> Columns:
+    """The x weights of footprint ``f`` of a particle at ``cx`` px, computed once per particle."""
+    out = Columns()
+    out.cached = wp.where(f.j1 - f.j0 < ROW_CACHE, 1, 0)
+    out.total = float(0.0)
+    for j in range(f.j0, f.j1 + 1):
+        e = axis_weight(j, cx, f.base_x, f.k)
+        if out.cached != 0:
+            out.weights[j - f.j0] = e
+        out.total += e
+    return out
+
+
+@wp.func
+def column_weight(c: Columns, f: Footprint, j: int, cx: float) -> float:
+    """The x weight of column j (cached, or computed for a footprint wider than ``ROW_CACHE``)."""
+    if c.cached != 0:
+        return c.weights[j - f.j0]
+    return axis_weight(j, cx, f.base_x, f.k)
+
+
 @wp.kernel
 def splat_columns(
     x: wp.array(dtype=wp.vec3),
@@ -89,18 +121,11 @@ def splat_columns(
     f = footprint(cx, cy, sigma, thickness.shape[0], thickness.shape[1])
     if f.j0 > f.j1 or f.i0 > f.i1:
         return
-    cached = f.j1 - f.j0 < ROW_CACHE
-    ex = RowWeights()
-    sum_x = float(0.0)
-    for j in range(f.j0, f.j1 + 1):
-        e = axis_weight(j, cx, f.base_x, f.k)
-        if cached:
-            ex[j - f.j0] = e
-        sum_x += e
+    ex = column_weights(f, cx)
     sum_y = float(0.0)
     for i in range(f.i0, f.i1 + 1):
         sum_y += axis_weight(i, cy, f.base_y, f.k)
-    total = sum_x * sum_y
+    total = ex.total * sum_y
     if total <= 0.0:
         return
     column = volume[p] / (world_per_pixel * world_per_pixel * total)
@@ -108,12 +133,7 @@ def splat_columns(
     for i in range(f.i0, f.i1 + 1):
         row = column * axis_weight(i, cy, f.base_y, f.k)
         for j in range(f.j0, f.j1 + 1):
-            e = float(0.0)
-            if cached:
-                e = ex[j - f.j0]
-            else:
-                e = axis_weight(j, cx, f.base_x, f.k)
-            c = row * e
+            c = row * column_weight(ex, f, j, cx)
             wp.atomic_add(thickness, i, j, c)
             wp.atomic_add(optical_depth, i, j, c * kappa)
 
@@ -140,14 +160,7 @@ def gather_footprint(
     f = footprint(cx, cy, sigma, image.shape[0], image.shape[1])
     if f.j0 > f.j1 or f.i0 > f.i1:
         return
-    cached = f.j1 - f.j0 < ROW_CACHE
-    ex = RowWeights()
-    sum_x = float(0.0)
-    for j in range(f.j0, f.j1 + 1):
-        e = axis_weight(j, cx, f.base_x, f.k)
-        if cached:
-            ex[j - f.j0] = e
-        sum_x += e
+    ex = column_weights(f, cx)
     weighted = image[f.i0, f.j0] * 0.0
     sum_y = float(0.0)
     for i in range(f.i0, f.i1 + 1):
@@ -155,14 +168,9 @@ def gather_footprint(
         sum_y += ey
         row = image[i, f.j0] * 0.0
         for j in range(f.j0, f.j1 + 1):
-            e = float(0.0)
-            if cached:
-                e = ex[j - f.j0]
-            else:
-                e = axis_weight(j, cx, f.base_x, f.k)
-            row += e * image[i, j]
+            row += column_weight(ex, f, j, cx) * image[i, j]
         weighted += ey * row
-    total = sum_x * sum_y
+    total = ex.total * sum_y
     if total > 0.0:
         out[p] = weighted / total
 
