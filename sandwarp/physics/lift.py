@@ -27,10 +27,10 @@ then fitted to the picture itself: ``COLOUR_FIT_STEPS`` Adam steps on ln κ mini
 colour error Σ_x,c (b_c e^{−τ_c(x)} − C_c(x))² (what PSNR measures), each κ kept within
 ``COLOUR_FIT_RANGE`` of its point calibration; the gradient is the footprint map's adjoint
 (``render.Footprints``).  In black sand, where the colour no longer changes with τ, the fit lowers
-the sand beside light marks to what still reads as black (2-core CPU, 128-px preview fits, 80k
-particles, the lifted sand at rest with the wipes' removal against the target: light lines on dark
-24.66 → 29.64 dB, hubble_deep_field 24.94 → 28.34, chelsea 33.39 → 36.19).  The darkness then
-travels with the sand when it is smeared or piled.
+the sand beside light marks to what still reads as black (2-core CPU, 128-px preview fits, 64–71k
+particles, the lifted sand at rest with the wipes' removal against the target, each with its best
+footprint: light lines on dark 24.66 → 30.39 dB, hubble_deep_field 24.94 → 28.75, chelsea
+33.39 → 36.09).  The darkness then travels with the sand when it is smeared or piled.
 """
 
 from __future__ import annotations
