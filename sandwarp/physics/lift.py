@@ -38,8 +38,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import warp as wp
 
 from sandwarp.errors import SandwarpError
+from sandwarp.kernels import colour_fit
 from sandwarp.kernels.splat import CUTOFF_Q as SPLAT_CUTOFF_Q
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.particles import Domain, Particles
@@ -158,24 +160,34 @@ def calibrate_extinction(optical_depth: np.ndarray, background, positions: np.nd
 def fit_extinction(picture: np.ndarray, background, footprints: Footprints, kappa: np.ndarray,
                    fixed_depth: np.ndarray) -> np.ndarray:
     """(M, 3) κ (1/m) minimising Σ_x,c b_c² (e^{−τ_c(x) − τ_f,c(x)} − P_c(x))² by ``COLOUR_FIT_STEPS``
-    Adam steps on ln κ from ``kappa`` (M, 3), each κ kept within ``COLOUR_FIT_RANGE`` of its start.
+    Adam steps on ln κ from ``kappa`` (M, 3), each κ kept within ``COLOUR_FIT_RANGE`` of its start
+    (``kernels.colour_fit``; the fit runs on the footprints' device, its state never leaves it).
 
     ``picture`` (H, W, 3): the wanted colour as a share P = C/b of the table's; τ = ``footprints``' depth
     of κ; τ_f: ``fixed_depth`` (H, W, 3), laid by sand that is not fitted."""
-    b2 = np.square(np.asarray(background, np.float64)).reshape(1, 1, 3)
-    bound = math.log(COLOUR_FIT_RANGE)
+    device, n = footprints.device, footprints.n
+    if n == 0:
+        return np.zeros((0, 3))
+
+    def image(a: np.ndarray) -> wp.array:
+        return wp.array(np.ascontiguousarray(a, np.float32), dtype=wp.vec3, device=device)
+
+    weight = wp.vec3(*np.square(np.asarray(background, np.float64)).reshape(3).tolist())
+    start, wanted, fixed = image(kappa), image(picture), image(fixed_depth)
+    extinction = wp.clone(start)
+    log_scale, mean, second = (wp.zeros(n, dtype=wp.vec3, device=device) for _ in range(3))
+    residual = wp.empty(wanted.shape, dtype=wp.vec3, device=device)
     beta1, beta2 = _ADAM_BETAS
-    log_scale = np.zeros(kappa.shape)
-    mean, second = np.zeros(kappa.shape), np.zeros(kappa.shape)
     for step in range(1, COLOUR_FIT_STEPS + 1):
-        fitted = kappa * np.exp(log_scale)
-        shown = np.exp(-footprints.depth(fitted) - fixed_depth)
-        grad = footprints.adjoint(-2.0 * b2 * (shown - picture) * shown) * fitted  # ∂/∂ ln κ
-        mean = beta1 * mean + (1.0 - beta1) * grad
-        second = beta2 * second + (1.0 - beta2) * grad * grad
+        footprints.splat(extinction)
+        wp.launch(colour_fit.colour_residual, dim=wanted.shape, device=device,
+                  inputs=[footprints.optical_depth, fixed, wanted, weight, residual])
+        footprints.gather(residual)
         rate = COLOUR_FIT_RATE * math.sqrt(1.0 - beta2**step) / (1.0 - beta1**step)
-        log_scale = np.clip(log_scale - rate * mean / (np.sqrt(second) + 1e-30), -bound, bound)
-    return kappa * np.exp(log_scale)
+        wp.launch(colour_fit.adam_log_extinction, dim=n, device=device,
+                  inputs=[start, footprints.gathered, footprints.column_scale, n, beta1, beta2, rate,
+                          math.log(COLOUR_FIT_RANGE), log_scale, mean, second, extinction])
+    return extinction.numpy().astype(np.float64)
 
 
 def calibrated_extinction(strokes: Strokes, positions: np.ndarray, volumes: np.ndarray, world_per_pixel: float,

@@ -95,7 +95,9 @@ class Footprints:
 
     τ(x) = Σ_p κ_p V_p Ŵ_p(x) / w², Ŵ_p the particle's footprint (σ px) normalised over the pixels it
     reaches (``kernels.sand_render``).  The positions (M, 3) m and volumes (M,) m³ are uploaded once;
-    ``depth`` applies the map and ``adjoint`` its transpose, for fits of the colours.
+    ``splat`` applies the map into the device array ``optical_depth`` and ``gather`` the footprint
+    means of an image into ``gathered`` (V/w² · ``gathered`` is the transpose, ``column_scale`` V/w²);
+    ``depth`` and ``adjoint`` are the same on host arrays.  For fits of the colours.
     """
 
     def __init__(self, positions: np.ndarray, volumes: np.ndarray, image_size: tuple[int, int],
@@ -106,27 +108,34 @@ class Footprints:
         self.n = int(positions.shape[0])
         self.x = wp.array(np.ascontiguousarray(positions, np.float32), dtype=wp.vec3, device=device)
         self.volume = wp.array(np.ascontiguousarray(volumes, np.float32), dtype=float, device=device)
-        self.column_scale = np.asarray(volumes, np.float64) / self.world_per_pixel**2  # (M,) V_p / w²
+        scale = np.asarray(volumes, np.float64) / self.world_per_pixel**2
+        self.column_scale = wp.array(scale.astype(np.float32), dtype=float, device=device)  # (M,) V_p / w², m
         self.thickness = wp.empty((h, w), dtype=float, device=device)
         self.optical_depth = wp.empty((h, w), dtype=wp.vec3, device=device)
-        self.gathered = wp.empty(max(self.n, 1), dtype=wp.vec3, device=device)
+        self.gathered = wp.zeros(max(self.n, 1), dtype=wp.vec3, device=device)
+
+    def splat(self, extinction: wp.array) -> None:
+        """``optical_depth`` ← τ of the particles with the device extinctions κ (M,) vec3, 1/m."""
+        _splat(self.x, self.volume, extinction, self.n, self.world_per_pixel, self.sigma, self.thickness,
+               self.optical_depth, self.device)
+
+    def gather(self, image: wp.array) -> None:
+        """``gathered`` ← the footprint mean of the device (H, W) vec3 ``image`` at every particle."""
+        if self.n:
+            wp.launch(sand_render.gather_footprint, dim=self.n, device=self.device,
+                      inputs=[self.x, self.n, self.world_per_pixel, self.sigma, image, self.gathered])
 
     def depth(self, extinction: np.ndarray) -> np.ndarray:
         """(H, W, 3) float64 optical depth τ of the particles with extinction κ (M, 3) 1/m."""
-        kappa = wp.array(np.ascontiguousarray(extinction, np.float32), dtype=wp.vec3, device=self.device)
-        _splat(self.x, self.volume, kappa, self.n, self.world_per_pixel, self.sigma, self.thickness,
-               self.optical_depth, self.device)
+        self.splat(wp.array(np.ascontiguousarray(extinction, np.float32), dtype=wp.vec3, device=self.device))
         return self.optical_depth.numpy().astype(np.float64)
 
     def adjoint(self, image: np.ndarray) -> np.ndarray:
         """(M, 3) float64 Σ_x ∂τ_c(x)/∂κ_pc · g_c(x) of an (H, W, 3) image g: the gradient over κ of
         Σ_x g·τ."""
-        plane = wp.array(np.ascontiguousarray(image, np.float32), dtype=wp.vec3, device=self.device)
-        self.gathered.zero_()
-        if self.n:
-            wp.launch(sand_render.gather_footprint, dim=self.n, device=self.device,
-                      inputs=[self.x, self.n, self.world_per_pixel, self.sigma, plane, self.gathered])
-        return self.gathered.numpy()[: self.n].astype(np.float64) * self.column_scale[:, None]
+        self.gather(wp.array(np.ascontiguousarray(image, np.float32), dtype=wp.vec3, device=self.device))
+        scale = self.column_scale.numpy()[: self.n].astype(np.float64)
+        return self.gathered.numpy()[: self.n].astype(np.float64) * scale[:, None]
 
 
 class TopView:
