@@ -168,3 +168,35 @@ def test_colour_fit_keeps_a_thin_light_line_in_dark_sand(device, monkeypatch):
     pointwise = shown(lift.calibrate_extinction(depth, table, positions, volumes, wpp, device, sigma))
     assert psnr(fitted, picture) > psnr(pointwise, picture) + 3.0
     assert fitted[:, 15].mean() > pointwise[:, 15].mean() + 0.1  # the line itself is lighter
+
+
+def test_colour_fit_gradient_matches_finite_differences(device):
+    """The colour fit's gradient over ln κ (``kernels.colour_fit`` residual, gathered through the
+    footprints) against central differences of the colour loss."""
+    import warp as wp
+
+    from sandwarp.kernels import colour_fit
+
+    rng = np.random.default_rng(5)
+    positions, volumes, size, wpp = _scattered_sand(rng, n=600, h=12, w=16)
+    fp = Footprints(positions, volumes, size, wpp, sigma=0.8, device=device)
+    kappa = rng.uniform(200.0, 2000.0, (len(volumes), 3))
+    picture = rng.uniform(0.05, 0.9, size + (3,))
+    table = np.array([0.9, 0.8, 0.7])
+
+    def loss(k):
+        return float(np.sum(table**2 * (np.exp(-fp.depth(k)) - picture) ** 2))
+
+    fp.splat(wp.array(kappa.astype(np.float32), dtype=wp.vec3, device=device))
+    residual = wp.empty(size, dtype=wp.vec3, device=device)
+    wp.launch(colour_fit.colour_residual, dim=size, device=device,
+              inputs=[fp.optical_depth, wp.zeros(size, dtype=wp.vec3, device=device),
+                      wp.array(picture.astype(np.float32), dtype=wp.vec3, device=device), wp.vec3(*(table**2)),
+                      residual])
+    fp.gather(residual)
+    grad = fp.gathered.numpy()[: fp.n] * fp.column_scale.numpy()[: fp.n, None] * kappa  # ∂L/∂ ln κ
+    for p, c in [(int(i), int(j)) for i, j in zip(rng.integers(0, fp.n, 6), rng.integers(0, 3, 6))]:
+        step = np.zeros_like(kappa)
+        step[p, c] = 0.05
+        numeric = (loss(kappa * np.exp(step)) - loss(kappa * np.exp(-step))) / 0.1
+        assert grad[p, c] == pytest.approx(numeric, rel=0.05, abs=1e-4 * abs(grad).max())
