@@ -176,7 +176,7 @@ def test_studio_cli_prints_a_token_url_when_bound_beyond_loopback(tmp_path, good
             if "particles ready" in line:  # still being prepared is a separate case (see the issue note)
                 break
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=180) == 0
+        assert proc.wait(timeout=60) == 0
     finally:
         proc.kill()
 

@@ -299,7 +299,7 @@ def test_studio_cli_serves_particles_and_stops_on_ctrl_c(tmp_path):
         with urllib.request.urlopen(url, timeout=30) as page:
             assert b"sandwarp studio" in page.read()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=180) == 0
+        assert proc.wait(timeout=60) == 0
     finally:
         proc.kill()
     assert (tmp_path / "out" / "start.npz").is_file()
