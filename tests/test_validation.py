@@ -88,3 +88,14 @@ def test_scripts_write_json_and_png(tmp_path):
     assert pile["phi_deg"] == 32.0 and 28.0 < pile["pile_slope_deg"] < 34.0
     assert record["all_within_tolerance"] == (abs(pile["error_deg"]) <= 2.0)
     assert (tmp_path / "angle_of_repose_fast.png").stat().st_size > 1000
+
+
+def test_a_long_run_shows_a_heartbeat_on_stderr(capsys):
+    """``common.Timer.beat`` prints the run's label and simulated time once its interval has passed, not before."""
+    with common.Timer("collapse, a = 1", every=3600.0) as quiet:
+        quiet.beat(0.25)
+    with common.Timer("collapse, a = 1", every=0.0) as loud:
+        loud.beat(0.25)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("  collapse, a = 1: t = 0.250 s simulated"), err
+    assert quiet.seconds >= 0.0 and loud.seconds >= 0.0

@@ -135,7 +135,7 @@ def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "c
     dom = common.channel(side, side, height + 4 * dx, dx)
     empty = common.sand(np.zeros((0, 3), np.float32), spacing, dom, common.material(phi))
     head = (side / 2, side / 2, height + 2 * dx)
-    with common.Timer() as timer:
+    with common.Timer(f"poured pile, φ = {phi:g}°, {cells} cells high") as timer:
         sol = MPMSolver(empty, common.config(floor), device, capacity=count)
         batches = max(1, math.ceil(seconds / 0.025))
         emitted, t = 0, 0.0
@@ -144,9 +144,9 @@ def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "c
             n = count * (b + 1) // batches - emitted
             sol.emit_pour(head, head, t1 - t, radius, speed, n, spacing**3, (1.0, 1.0, 1.0), seed=b)
             emitted += n
-            sol.advance(t1)
+            sol.advance(t1, timer.beat)
             t = t1
-        common.run_to_rest(sol, seconds + 0.2, seconds + 1.5, speed=3e-3)
+        common.run_to_rest(sol, seconds + 0.2, seconds + 1.5, speed=3e-3, progress=timer.beat)
     centres, top = common.radial_surface(sol.positions().astype(np.float64), head, spacing)
     slope = common.flank_slope(centres, top)
     return {"phi_deg": phi, "pile_slope_deg": slope, "error_deg": slope - phi, "cells_high": cells, "dx_m": dx,
@@ -182,14 +182,15 @@ def hollow_cylinder(phi: float, cells: int = HOLLOW_CELLS, dx: float = DX, devic
     x = x[np.hypot(x[:, 0] - axis[0], x[:, 1] - axis[1]) < r0]
     dom = common.channel(side, side, height, dx)
     cfg = common.config(floor)
-    with common.Timer() as timer:
+    with common.Timer(f"hollow cylinder, φ = {phi:g}°, radius {cells} cells") as timer:
         sol = MPMSolver(common.sand(x, spacing, dom, common.material(phi)), cfg, device)
         sol.set_cylinder_gate(axis, r0, 0.0)
-        common.run_to_rest(sol, 0.05, 0.5, speed=2e-3)
+        common.run_to_rest(sol, 0.05, 0.5, speed=2e-3, progress=timer.beat)
         column_collapse.lift_gate(sol, lambda bottom: sol.set_cylinder_gate(axis, r0, bottom), height,
-                                  release * math.sqrt(cfg.gravity * h0))
+                                  release * math.sqrt(cfg.gravity * h0), progress=timer.beat)
         fall = math.sqrt(h0 / cfg.gravity)
-        common.run_to_rest(sol, sol.time + 4.0 * fall, sol.time + 20.0 * fall + 0.3, speed=2e-3)
+        common.run_to_rest(sol, sol.time + 4.0 * fall, sol.time + 20.0 * fall + 0.3, speed=2e-3,
+                           progress=timer.beat)
     centres, top = common.radial_surface(sol.positions().astype(np.float64), axis, spacing)
     slope = common.flank_slope(centres, top)
     return {"phi_deg": phi, "release": release, "deposit_slope_deg": slope, "error_deg": slope - phi,

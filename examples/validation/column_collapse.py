@@ -141,14 +141,15 @@ def runout_where_thick(centres: np.ndarray, top: np.ndarray, thickness: float, s
     return (float(centres[thick].max()) + spacing / 2 - l0) / l0 if thick.any() else 0.0
 
 
-def lift_gate(sol: MPMSolver, stand, top: float, speed: float, chunk: float = 2e-3) -> None:
+def lift_gate(sol: MPMSolver, stand, top: float, speed: float, chunk: float = 2e-3, progress=None) -> None:
     """Lift a gate at ``speed`` (m/s) from the base until its edge clears ``top`` (m), then take it away;
-    ``stand(bottom)`` stands the gate with its lower edge at ``bottom`` m (``MPMSolver.set_gate``)."""
+    ``stand(bottom)`` stands the gate with its lower edge at ``bottom`` m (``MPMSolver.set_gate``);
+    ``progress``: the solver's ``advance`` callback."""
     t0 = sol.time
     stand(0.0)
     while (bottom := speed * (sol.time - t0)) < top:
         stand(bottom)
-        sol.advance(sol.time + chunk)
+        sol.advance(sol.time + chunk, progress)
     sol.set_gate(None)
 
 
@@ -168,16 +169,17 @@ def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, fl
     spacing = dx / common.PPC
     mat, cfg = common.material(phi), common.config(floor, cfl=cfl)
     x = common.lattice((0.0, 0.0, 0.0), (L0, width, H0), spacing)
-    with common.Timer() as timer:
+    with common.Timer(f"collapse, a = {a:g}, {cells} cells across") as timer:
         gate = MPMSolver(common.sand(x, spacing, common.channel(L0, width, height, dx), mat), cfg, device)
-        common.run_to_rest(gate, 0.05, 0.5, speed=2e-3)
+        common.run_to_rest(gate, 0.05, 0.5, speed=2e-3, progress=timer.beat)
         settled = gate.positions().copy()
         sol = MPMSolver(common.sand(settled, spacing, common.channel(length, width, height, dx), mat), cfg, device)
         common.move_state(gate, sol)
         fall = math.sqrt(H0 / cfg.gravity)
         if release is not None:
-            lift_gate(sol, lambda bottom: sol.set_gate(L0, bottom), height, release * math.sqrt(cfg.gravity * H0))
-        common.run_to_rest(sol, 4.0 * fall, 20.0 * fall + 0.3, speed=2e-3)
+            lift_gate(sol, lambda bottom: sol.set_gate(L0, bottom), height, release * math.sqrt(cfg.gravity * H0),
+                      progress=timer.beat)
+        common.run_to_rest(sol, 4.0 * fall, 20.0 * fall + 0.3, speed=2e-3, progress=timer.beat)
     xp = sol.positions().astype(np.float64)
     front = float(np.percentile(xp[:, 0], 99.9)) + spacing / 2
     edges = np.arange(0.0, xp[:, 0].max() + 2 * spacing, spacing)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -58,14 +59,16 @@ def sand(positions: np.ndarray, spacing: float, domain: Domain, material: SandMa
                      extinction=np.full((m, 3), 500.0, np.float32), domain=domain, material=material)
 
 
-def run_to_rest(solver: MPMSolver, t_min: float, t_max: float, speed: float = 5e-3, chunk: float = 0.02) -> float:
-    """Advance until every particle is slower than ``speed`` (m/s), at least ``t_min`` and at most ``t_max`` s."""
-    solver.advance(t_min)
+def run_to_rest(solver: MPMSolver, t_min: float, t_max: float, speed: float = 5e-3, chunk: float = 0.02,
+                progress=None) -> float:
+    """Advance until every particle is slower than ``speed`` (m/s), at least ``t_min`` and at most ``t_max`` s;
+    ``progress`` is the solver's ``advance`` callback (``Timer.beat``)."""
+    solver.advance(t_min, progress)
     end = float(np.float32(t_max))  # the solver's clock is float32: it stops on this value
     while solver.time < end:
         if np.abs(solver.velocities()).max() < speed:
             break
-        solver.advance(min(solver.time + chunk, t_max))
+        solver.advance(min(solver.time + chunk, t_max), progress)
     return solver.time
 
 
@@ -135,12 +138,28 @@ def pyplot():
 
 
 class Timer:
+    """Wall time of a ``with`` block (``seconds``), and a heartbeat for the long runs inside it.
+
+    ``beat(t)`` (a solver's ``progress`` callback: ``t`` the simulated time, s) prints
+    ``  <label>: t = … s simulated, … s`` to stderr at most once every ``every`` seconds of wall time,
+    so an hour-long refined run shows it is alive; the first ``every`` seconds stay quiet.
+    """
+
+    def __init__(self, label: str = "", every: float = 60.0):
+        self.label, self.every = label, every
+
     def __enter__(self):
-        self.t0 = time.perf_counter()
+        self.t0 = self.last = time.perf_counter()
         return self
 
     def __exit__(self, *exc):
         self.seconds = time.perf_counter() - self.t0
+
+    def beat(self, t: float) -> None:
+        now = time.perf_counter()
+        if now - self.last >= self.every:
+            self.last = now
+            print(f"  {self.label}: t = {t:.3f} s simulated, {now - self.t0:.0f} s", file=sys.stderr, flush=True)
 
 
 def material(phi: float) -> SandMaterial:
