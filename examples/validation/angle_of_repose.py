@@ -80,18 +80,18 @@ with K = 1 and at φ.
 Tried, not kept: a non-coaxial flow rule, the double shearing of Spencer 1964 and Mehrabadi & Cowin
 1978.  The plastic strain of a yielding particle was a shear along a stress characteristic of the
 Mohr–Coulomb surface (the planes at ±(45° − φ_MC/2) to the major compression), the one of the two
-that the velocity gradient shears the faster, so that a steady simple shear ends with its
-shear plane a characteristic: τ = tan φ_MC · σ_n on it and K = (1 + s²)/(1 − s²), which a
-material-point test reached within a shear strain of 0.02.  With the true Mohr–Coulomb surface
-(sin φ_MC = sin φ) it raised the draining flanks to φ: φ = 32°, gate lifted at once 32.9° and
-slowly 32.0°; φ = 40°, slowly 36.5° (lifted at once its surface cracked: 26.7° through the cracks,
-40.4° along their upper envelope).  But the sand was weaker wherever its stress had not turned to
-the characteristic: the glass-base runouts at a = 0.5, 1 and 1.5 came out +57, +59 and +99 % (the
-law's bound is 20 %), the incline's layers stopped at 23.3°, 29.6° and 37.2° for φ = 25°, 32° and 40°,
-and the poured φ = 32° pile stood at 29.7°.  Kept on the surface matched to the flows
-(sin φ_MC = tan φ), a third of the rule's rotation (φ = 40°) let the incline's layer run on up to
-45.1° and still left the slowly released column at 36.3°.  The draining flank's shortfall and the
-flows' strength come from the same flow rule, and neither variant holds both.
+that the velocity gradient shears the faster, so that a steady simple shear ends with its shear
+plane a characteristic: τ = tan φ_MC · σ_n on it and K = (1 + s²)/(1 − s²) with s = sin φ_MC, which
+a material-point test reached within a shear strain of 0.02.  With the true Mohr–Coulomb surface
+(sin φ_MC = sin φ) it raised the draining flanks to φ: φ = 32°, gate lifted at once 32.9° and slowly
+32.0°; φ = 40°, slowly 36.5° (lifted at once its surface cracked: 26.7° through the cracks, 40.4°
+along their upper envelope).  But the sand was weaker wherever its stress had not turned to the
+characteristic: the glass-base runouts at a = 0.5, 1 and 1.5 came out +57, +59 and +99 % (the law's
+bound is 20 %), the incline's layers stopped at 23.3°, 29.6° and 37.2° for φ = 25°, 32° and 40°, and
+the poured piles stood at 29.7° (φ = 32°) and 39.6° (40°).  Kept on the surface matched to the flows
+(sin φ_MC = tan φ), 0.3 of the rule's rotation (φ = 40°) let the incline's layer run on up to 45.1°
+and still left the slowly released column at 36.3°.  The draining flank's shortfall and the flows'
+strength come from the same flow rule, and neither variant holds both.
 """
 
 from __future__ import annotations
