@@ -11,7 +11,8 @@ Lajeunesse et al. 2005) leaves a deposit whose upper flank stands at the angle o
 of friction angle φ (``SandMaterial.friction_angle``: τ = tan φ · p in shear flows) should stand
 at φ in both.
 
-Poured pile: a funnel of radius 1.5 cells, its outlet two cells above the height the cone will
+Poured pile: a funnel of radius 1.5 default cells (``FUNNEL_RADIUS``), its outlet two default cells
+(``OUTLET``) above the height the cone will
 reach, pours at a rate whose stream leaves at half the rest density at ``SPEED`` m/s (as
 ``sandwarp simulate`` pours) onto a rough base (``ROUGH_FLOOR``), until the sand of a cone of
 height ``cells`` cells at slope φ has fallen; after it is at rest the flank slope is fitted to the
@@ -110,6 +111,8 @@ DX = 0.005  # m, the pile's default cell
 CELLS = 8  # height of the expected cone in cells (default resolution)
 FAST_CELLS = 4
 SPEED = 0.5  # m/s, the stream's speed at the outlet
+FUNNEL_RADIUS = 1.5 * DX  # m, the funnel's outlet (1.5 default cells; ``--refine`` keeps it)
+OUTLET = 2 * DX  # m, the outlet's height above the top of the cone to come
 RELEASE = 0.03  # the slow gate's speed over √(g·H0): the quasi-static release of Sarlin et al. 2021
 HOLLOW_CELLS = 6  # the hollow cylinder's radius in cells (default resolution)
 HOLLOW_FAST_CELLS = 4
@@ -129,12 +132,12 @@ def poured_pile(phi: float, cells: int = CELLS, dx: float = DX, device: str = "c
     volume = math.pi * height**3 / (3.0 * tan_phi**2)
     count = int(volume / spacing**3)
     side = math.ceil(2.8 * height / tan_phi / dx) * dx
-    radius = 1.5 * dx
+    radius = FUNNEL_RADIUS
     rate = 0.5 * math.pi * radius**2 * speed * flux  # m³/s: the stream at half the rest density, times flux
     seconds = volume / rate
-    dom = common.channel(side, side, height + 4 * dx, dx)
+    dom = common.channel(side, side, height + 2 * OUTLET, dx)
     empty = common.sand(np.zeros((0, 3), np.float32), spacing, dom, common.material(phi))
-    head = (side / 2, side / 2, height + 2 * dx)
+    head = (side / 2, side / 2, height + OUTLET)
     with common.Timer(f"poured pile, φ = {phi:g}°, {cells} cells high") as timer:
         sol = MPMSolver(empty, common.config(floor), device, capacity=count)
         batches = max(1, math.ceil(seconds / 0.025))
