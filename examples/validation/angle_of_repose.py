@@ -12,31 +12,36 @@ of friction angle φ (``SandMaterial.friction_angle``: τ = tan φ · p in shear
 at φ in both.
 
 Poured pile: a funnel of radius 1.5 default cells (``FUNNEL_RADIUS``), its outlet two default cells
-(``OUTLET``) above the height the cone will
-reach, pours at a rate whose stream leaves at half the rest density at ``SPEED`` m/s (as
-``sandwarp simulate`` pours) onto a rough base (``ROUGH_FLOOR``), until the sand of a cone of
-height ``cells`` cells at slope φ has fallen; after it is at rest the flank slope is fitted to the
-surface between 20 % and 80 % of the peak height, in radial bins of half a cell.  Collapsed column:
-``column_collapse.collapse`` at a = 1 (its default resolution) on the rough base, the same fit on
-its deposit, twice: with the gate lifted at once (the dam break of Lube et al.), and lifted slowly
-at ``RELEASE``·√(g·H0) (the hollow-cylinder method of the same review, a container lifted off the
-sand slowly; Sarlin, Morize, Sauret & Gondret 2021, "Collapse dynamics of dry granular columns:
-from free-fall to quasistatic flow", Phys. Rev. E 104, 064904, find the collapse quasi-static at
-low release speeds, while a fast release leaves the free-fall deposits of the laws).  Hollow
-cylinder: the same slow release in the method's own geometry (``hollow_cylinder``), a round column
-in a smooth cylinder lifted off it, its heap fitted as the poured pile's.
+(``OUTLET``) above the height the cone will reach, pours at a rate whose stream leaves at half the
+rest density at ``SPEED`` m/s (as ``sandwarp simulate`` pours) onto a rough base (``ROUGH_FLOOR``),
+until the sand of a cone of height ``cells`` cells at slope φ has fallen; after it is at rest the
+flank slope is fitted to the surface between 20 % and 80 % of the peak height, in radial bins of
+half a cell.  Collapsed column: ``column_collapse.collapse`` at a = 1 (its default resolution) on
+the rough base, the same fit on its deposit, twice: with the gate lifted at once (the dam break of
+Lube et al.), and lifted slowly at ``RELEASE``·√(g·H0) (the hollow-cylinder method of the same
+review, a container lifted off the sand slowly; Sarlin, Morize, Sauret & Gondret 2021, "Collapse
+dynamics of dry granular columns: from free-fall to quasistatic flow", Phys. Rev. E 104, 064904,
+find the collapse quasi-static at low release speeds, while a fast release leaves the free-fall
+deposits of the laws).  Hollow cylinder: the same slow release in the method's own geometry
+(``hollow_cylinder``), a round column in a smooth cylinder lifted off it, its heap fitted as the
+poured pile's.
 
 Why the piles stood low, and the fix (2-core CPU, φ = 32° unless said): with a Drucker–Prager cone
-matched to surface flows (√J₂ = tan φ · p at every Lode angle) the poured pile stood at 22.1° at
-4 cells and 26.3° at 8.  The sand under a growing heap is in triaxial compression, where real sand
+matched to surface flows (√J₂ = tan φ · p at every Lode angle) the poured pile stood at 22.1° at 4
+cells and 26.3° at 8.  The sand under a growing heap is in triaxial compression, where real sand
 (Mohr–Coulomb, Lade, Matsuoka–Nakai) takes a larger deviator than in shear; the cone matched to the
 flows gives it the shear strength, and the heap's interior yields and creeps out.  With the
 Mohr–Coulomb surface (``kernels.plasticity``, matched so that flows still stop at φ: the incline
 holds within 2°) the default 8-cell piles stand at 23.4°, 31.4° and 41.9° for φ = 25°, 32° and 40°
 (at 4 cells: 21.5°, 29.3° and 47.2°; at 1/5 of the stream, ``--flux 0.2``, 24.0° and 32.6° for 25°
-and 32°).  With the cone, a slower feed raised the piles (30.5° at 4 cells at 1/20 of the stream,
-``--flux``: smaller avalanches load the heap more gently), while a stiffer skeleton, a μ(I) rise of
-the friction in fast flows or pouring at rest density barely moved them.
+and 32°).  They do not settle as the grid is refined: at 16 cells high (``--refine 2``, dx = 2.5 mm,
+the same funnel and feed, 48,736 particles, 23 min) the φ = 40° pile stands at 37.4°, so 47.2°,
+41.9° and 37.4° at 4, 8 and 16 cells; with the outlet 5 mm lower it stood at 38.4°, and through a
+funnel of 1.5 fine cells (half the radius, a quarter of the feed; what ``--refine`` poured before
+the funnel was kept in metres) at 35.9°.  With the cone, a slower feed raised the piles (30.5° at 4
+cells at 1/20 of the stream, ``--flux``: smaller avalanches load the heap more gently), while a
+stiffer skeleton, a μ(I) rise of the friction in fast flows or pouring at rest density barely moved
+them.
 
 The deposits of collapsed columns (a = 1, rough base, 12 cells across) stand lower, 19.7°, 25.7° and
 31.4° with the gate lifted at once, 5–9° under φ (26.2°, 25.7° and 25.1° at 6, 12 and 24 cells
