@@ -35,13 +35,15 @@ Mohr–Coulomb surface (``kernels.plasticity``, matched so that flows still stop
 holds within 2°) the default 8-cell piles stand at 23.4°, 31.4° and 41.9° for φ = 25°, 32° and 40°
 (at 4 cells: 21.5°, 29.3° and 47.2°; at 1/5 of the stream, ``--flux 0.2``, 24.0° and 32.6° for 25°
 and 32°).  They do not settle as the grid is refined: at 16 cells high (``--refine 2``, dx = 2.5 mm,
-the same funnel and feed, 48,736 particles, 23 min) the φ = 40° pile stands at 37.4°, so 47.2°,
-41.9° and 37.4° at 4, 8 and 16 cells (the 4-cell cone is half the size at the same dx: the model's
-only length is the cell); with the outlet 5 mm lower it stood at 38.4°, and through a funnel of 1.5
-fine cells (half the radius, a quarter of the feed; what ``--refine`` poured before the funnel was
-kept in metres) at 35.9°.  With the cone, a slower feed raised the piles (30.5° at 4 cells at 1/20
-of the stream, ``--flux``: smaller avalanches load the heap more gently), while a stiffer skeleton,
-a μ(I) rise of the friction in fast flows or pouring at rest density barely moved them.
+the same funnel and feed, 48,736 particles, 23 min; its fastest grains still at 17 mm/s when the run
+ends 1.5 s after the pour, where the 8-cell piles' are at 3–5 mm/s) the φ = 40° pile stands at
+37.4°, so 47.2°, 41.9° and 37.4° at 4, 8 and 16 cells (the 4-cell cone is half the size at the same
+dx: the model's only length is the cell); with the outlet 5 mm lower it stood at 38.4°, and through
+a funnel of 1.5 fine cells (half the radius, a quarter of the feed; what ``--refine`` poured before
+the funnel was kept in metres) at 35.9°.  With the cone, a slower feed raised the piles (30.5° at 4
+cells at 1/20 of the stream, ``--flux``: smaller avalanches load the heap more gently), while a
+stiffer skeleton, a μ(I) rise of the friction in fast flows or pouring at rest density barely moved
+them.
 
 The deposits of collapsed columns (a = 1, rough base, 12 cells across) stand lower, 19.7°, 25.7° and
 31.4° with the gate lifted at once, 5–9° under φ (26.2°, 25.7° and 25.1° at 6, 12 and 24 cells
