@@ -40,10 +40,11 @@ ends 1.5 s after the pour, where the 8-cell piles' are at 3–5 mm/s) the φ = 4
 37.4°, so 47.2°, 41.9° and 37.4° at 4, 8 and 16 cells (the 4-cell cone is half the size at the same
 dx: the model's only length is the cell); with the outlet 5 mm lower it stood at 38.4°, and through
 a funnel of 1.5 fine cells (half the radius, a quarter of the feed; what ``--refine`` poured before
-the funnel was kept in metres) at 35.9°.  With the cone, a slower feed raised the piles (30.5° at 4
-cells at 1/20 of the stream, ``--flux``: smaller avalanches load the heap more gently), while a
-stiffer skeleton, a μ(I) rise of the friction in fast flows or pouring at rest density barely moved
-them.
+the funnel was kept in metres) at 35.9°.  The φ = 32° pile at 16 cells (87,882 particles, 47 min, at
+rest) stands at 30.1°, within 2° (29.3°, 31.4° and 30.1° at 4, 8 and 16 cells); φ = 25° at 16 cells
+is not measured.  With the cone, a slower feed raised the piles (30.5° at 4 cells at 1/20 of the
+stream, ``--flux``: smaller avalanches load the heap more gently), while a stiffer skeleton, a μ(I)
+rise of the friction in fast flows or pouring at rest density barely moved them.
 
 The deposits of collapsed columns (a = 1, rough base, 12 cells across) stand lower, 19.7°, 25.7° and
 31.4° with the gate lifted at once, 5–9° under φ (26.2°, 25.7° and 25.1° at 6, 12 and 24 cells
