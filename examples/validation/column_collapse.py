@@ -55,8 +55,8 @@ base, only the toe differs.
 The base is not what depends on dx: a block of this sand sliding on the glass at 0.5 m/s stops after
 28.8, 29.0 and 29.4 mm at dx = 5, 2.5 and 1.25 mm (Coulomb, v²/2μg: 25.5 mm), and a sheet one to
 eight particles thick (1.25–10 mm at dx = 2.5 mm) after 25.7–29.0 mm, so the thin toe is not sliding
-on a too slippery floor: it is the flow that thins it. Tried, not kept: a μ(I) rise of the friction (Jop, Forterre &
-Pouliquen 2006, Δμ = 0.26, I₀ = 0.279, grain 0.5 mm) gives the flow a length scale; it shortens the
+on a too slippery floor: it is the flow that thins it.  Tried, not kept: a μ(I) rise of the
+friction (Jop, Forterre & Pouliquen 2006, Δμ = 0.26, I₀ = 0.279, grain 0.5 mm) gives the flow a length scale; it shortens the
 runouts (a = 0.5: −24 % at 12 cells and −9 % at 24; a = 1.5: −5 % and +3 %; a = 1 and 3 at 12: −20 %
 and −11 %; at 6 cells, dx = 5 mm on the same column, −33, −33, −24, −27 %) but they still grow with
 each halving of dx, by 8–15 % instead of 16–21 %.
