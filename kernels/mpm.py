@@ -228,8 +228,8 @@ def grid_update(
     ``sand_tools.gate_velocity``).  The boundaries sit on node planes,
     so the sand (whose particles fill their cells to the cell faces) touches them exactly:
     floor, the nodes with index k ≤ ``floor_k`` (z ≤ 0): downward velocity removed, tangential
-    velocity reduced by ``floor_friction``·|removed| (Coulomb; ``inf``: held while pressed, a rough
-    base); walls (``walls`` ≠ 0), the nodes at or beyond the canvas edges (index ≤ ``BOUNDARY`` or
+    velocity reduced by ``floor_friction``·|removed| (Coulomb, finite: ``MPMSolver.floor_friction``);
+    walls (``walls`` ≠ 0), the nodes at or beyond the canvas edges (index ≤ ``BOUNDARY`` or
     ≥ n − 1 − ``BOUNDARY`` along x and y) and at or above the top (k ≥ n_z − 1 − ``BOUNDARY``):
     outward velocity removed, tangential velocity kept (smooth, frictionless walls).
     """

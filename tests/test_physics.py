@@ -217,6 +217,30 @@ def test_cylinder_gate_holds_a_round_column_and_lifted_leaves_a_cone(device):
     assert np.percentile(x[r < dx, 2], 95) > np.percentile(x[(r > 1.5 * radius) & (r < 1.5 * radius + dx), 2], 95) + dx
 
 
+def test_a_sheared_layer_on_a_rough_incline_speeds_up_at_the_coulomb_rate(device):
+    """A sheared layer 4 cells deep on a rough table tilted to 36°, past φ = 32°, gains speed at the
+    continuum's g(sin θ − tan φ cos θ) whatever the time step: a rough floor passes on the sand's own
+    friction and no more.  (Holding the floor's grid nodes still, the rough floor before, deleted the
+    momentum the transfer carried onto them every step: 0.36 m/s² at cfl 0.4, −0.07 at 0.1.)"""
+    dx, theta, phi = 0.0025, 36.0, 32.0
+    depth, length, pad = 4 * dx, 60 * dx, 20 * dx
+    dom = Domain.around_canvas((2, round((length + 2 * pad) / dx)), dx, dx, 2 * depth + 3 * dx)
+    p = block(dom, (pad, 0.0, 0.0), (pad + length, 2 * dx, depth), dx / 2,
+              velocity=lambda x: np.stack([10.0 * x[:, 2], 0.0 * x[:, 2], 0.0 * x[:, 2]], axis=1),
+              material=SandMaterial(friction_angle=phi))
+    middle = (p.positions[:, 0] > pad + length / 3) & (p.positions[:, 0] < pad + 2 * length / 3)
+    t, r = np.radians(theta), np.radians(phi)
+    coulomb = 9.81 * (np.sin(t) - np.tan(r) * np.cos(t))
+    for cfl in (0.4, 0.2):
+        sol = MPMSolver(p, SimConfig(floor_friction=ROUGH_FLOOR, incline=theta, cfl=cfl), device)
+        assert sol.floor_friction == pytest.approx(np.tan(r))
+        sol.advance(0.02)
+        v1 = sol.velocities()[middle, 0].mean()
+        sol.advance(0.06)
+        accel = (sol.velocities()[middle, 0].mean() - v1) / 0.04
+        assert accel == pytest.approx(coulomb, rel=0.06), cfl
+
+
 def test_sim_config_rough_floor_and_incline():
     assert SimConfig(floor_friction=ROUGH_FLOOR).floor_friction == float("inf")
     np.testing.assert_allclose(SimConfig(incline=30.0).gravity_vector, (9.81 * 0.5, 0.0, -9.81 * np.sqrt(3) / 2))

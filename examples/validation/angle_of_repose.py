@@ -26,6 +26,21 @@ deposits of the laws).  Hollow cylinder: the same slow release in the method's o
 (``hollow_cylinder``), a round column in a smooth cylinder lifted off it, its heap fitted as the
 poured pile's.
 
+The rough base (``ROUGH_FLOOR``) is a Coulomb table as rough as the sand: the solver caps its
+friction at tan φ.  It used to hold its grid nodes still, which every step deleted the momentum that
+the grid transfer carried onto them, a drag by the step (``incline.py``).  On the capped base
+(2-core CPU, default resolution) the poured piles stand at 23.5°, 31.8° and 43.8° for φ = 25°, 32°
+and 40° (23.4°, 31.4° and 41.9° on the still nodes), and at 37.5° for φ = 40° at 16 cells high
+(48,736 particles, 22 min; 37.4° on the still nodes): 43.8° and 37.5° at 8 and 16 cells, so the
+φ = 40° pile now fails at the default resolution as well as at the finer one, and still falls by
+about 6° a halving.  At the ``--fast`` size (4 cells) the φ = 32° pile stands at 33.4° (29.3°), and
+the φ = 40° cone is too small for three surface bins between 20 % and 80 % of its height (no fit;
+47.2° on the still nodes).  The collapsed columns stand at 20.1°, 26.3° and 31.5° with the gate
+lifted at once and at 23.4°, 28.4° and 32.4° released slowly, the hollow cylinders at 25.1°, 28.7°
+and 32.4°: within 0.9° of the still-node figures.  A 60° face failing on it stands at 29.9° for
+φ = 32° (31.9°; ``tests/test_validation.py``).  The figures in the rest of this docstring were
+measured on the still nodes.
+
 Why the piles stood low, and the fix (2-core CPU, φ = 32° unless said): with a Drucker–Prager cone
 matched to surface flows (√J₂ = tan φ · p at every Lode angle) the poured pile stood at 22.1° at 4
 cells and 26.3° at 8.  The sand under a growing heap is in triaxial compression, where real sand

@@ -24,18 +24,18 @@ the solver's smooth walls, the channel width is two cells (plane strain: nothing
 frictionless channel) and the base is the light table's glass (``SimConfig.floor_friction`` 0.5,
 below tan φ): smooth, as the channel floors of these experiments, on which the materials slide at a
 lower friction angle than they shear within themselves (Balmforth & Kerswell 2005, J. Fluid Mech.
-538, 399, measure both angles for their materials); ``--floor rough`` glues the sand to the base
-(``ROUGH_FLOOR``).  The column first settles behind the gate (a wall at x = L0) into its geostatic
-state, then its particles with their elastic state move into the long channel, at rest: the gate is
-gone at t = 0 (with ``--release R``, a gate at x = L0 is lifted at R·√(g·H0) instead:
-``MPMSolver.set_gate``, a smooth plate the sand passes only below its edge; Sarlin et al. 2021,
-Phys. Rev. E 104, 064904, vary that speed).  Resolution: ``cells`` grid cells across the column's
-smaller side (default 12 at dx = 2.5 mm; ``--refine 2`` halves dx at the same physical column).
-Measured at rest: the front L∞ where 99.9 % of the sand lies behind (a stray grain does not count),
-H∞ the highest point of the surface, and the deposit's flank slope (20–80 % of H∞), its angle of
-repose; and, to see the toe, the fronts where the deposit is still 1, 2 and 3 mm thick
-(``runout_at_thickness``, a few grains of sand: the model has no grain size, so its toe thins to
-what the grid can hold).
+538, 399, measure both angles for their materials); ``--floor rough`` is a base as rough as the sand
+(``ROUGH_FLOOR``: the solver caps its friction at tan φ, so the sand shears within itself).  The
+column first settles behind the gate (a wall at x = L0) into its geostatic state, then its particles
+with their elastic state move into the long channel, at rest: the gate is gone at t = 0 (with
+``--release R``, a gate at x = L0 is lifted at R·√(g·H0) instead: ``MPMSolver.set_gate``, a smooth
+plate the sand passes only below its edge; Sarlin et al. 2021, Phys. Rev. E 104, 064904, vary that
+speed).  Resolution: ``cells`` grid cells across the column's smaller side (default 12 at
+dx = 2.5 mm; ``--refine 2`` halves dx at the same physical column).  Measured at rest: the front L∞
+where 99.9 % of the sand lies behind (a stray grain does not count), H∞ the highest point of the
+surface, and the deposit's flank slope (20–80 % of H∞), its angle of repose; and, to see the toe,
+the fronts where the deposit is still 1, 2 and 3 mm thick (``runout_at_thickness``, a few grains of
+sand: the model has no grain size, so its toe thins to what the grid can hold).
 
 Measured (2-core CPU, glass base, φ = 32°), runout error against the law for a = 0.5, 1, 1.5, 3:
 −35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the size at the same dx, nearly
@@ -48,10 +48,12 @@ front at 48 cells lies under 0.3 mm of sand).  The body of the deposit converges
 it, thinner than a few grains, spreads the farther the finer the grid, since the continuum's only
 length is dx.  Real runouts depend on the grain size too (Warnett et al. 2014 find the spread of
 collapsed columns to depend on the column's size in grains).  On the rough base (``--floor
-rough``) the runouts are −29, −26, −16, −14 % at 12 cells, −13, −12, +1, −2 % at 24 (heights −5
-to −10 %) and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts are at −0 and −11 % at
-48 cells, against −1 and −13 % on the glass: the body of the deposit comes out the same on either
-base, only the toe differs.
+rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6 % at 24 (a = 0.5, 1; heights −4
+to −9 %).  Before its friction was capped at tan φ the rough base held its grid nodes still, which
+took momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1,
+−2 % at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
+48 cells, against −1 and −13 % on the glass: the body of the deposit came out the same on either
+base, only the toe differed.
 The base is not what depends on dx: a block of this sand sliding on the glass at 0.5 m/s stops after
 28.8, 29.0 and 29.4 mm at dx = 5, 2.5 and 1.25 mm (Coulomb, v²/2μg: 25.5 mm), and a sheet one to
 eight particles thick (1.25–10 mm at dx = 2.5 mm) after 25.7–29.0 mm, so the thin toe is not sliding
@@ -69,7 +71,10 @@ gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand giv
 seconds. It is the collapse, not the settling behind the gate (settled at cfl 0.1 and collapsed at
 0.4: +2.5 %; the other way round: −14.6 %). A block sliding on the glass is not the cause (the block
 above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow on it is partly: on the rough base the
-runout is −16 % at cfl 0.4 and −27 % at 0.1, a spread of 11 points against the glass's 21. A guess:
+runout is −9 % at cfl 0.4 and −27 % at 0.1 (−16 and −27 % on the still nodes of the old rough base),
+a spread of 18 points against the glass's 21; at 6 cells on a floor of friction 0.3 it is +18 and
+−18 %, and even on a frictionless floor the front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1,
+so the loss is in the flowing sand, and the floor's friction turns it into runout. A guess:
 grid-scale velocity noise that the one-sided conditions (the floor's friction, which acts on
 downward node velocity only, and the yield surface) rectify at every step, so it damps by the step.
 Against it: with 3³ particles a cell (``common.PPC`` 3; less noise) the spread is still 18 points
@@ -87,9 +92,11 @@ Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients in granul
 Fluid Mech.) reproduce their experimental collapses (over inclined erodible beds) with a
 constant-friction continuum provided the friction is set to the avalanche (starting) angle, not to
 the stop angle as generally done (our φ, ``SandMaterial.friction_angle``, is the stop angle), and
-discuss a hysteretic friction: a possible model fix for the refined runouts, not tried on them (on
-the deposits' slope it did not help: ``angle_of_repose.py``). How much the
-friction moves the runout: at φ = 35° (a = 1.5) it is −11.1 % at 12 cells and +6.1 % at 24 (cfl
+discuss a hysteretic friction.  Tried, not kept: sand that did not yield in the step before held to
+the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they are (a = 0.5 −17 %,
+a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported yields whatever its
+static strength, and the sand then flows at φ (on the deposits' slope it did not help either:
+``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5) it is −11.1 % at 12 cells and +6.1 % at 24 (cfl
 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at 12 cells: −29.7 % against −17 %.
 """
 

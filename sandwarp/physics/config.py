@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from sandwarp.errors import SandwarpError
 
-ROUGH_FLOOR = math.inf  # floor_friction of a rough base: sand pressed on the table does not slide
+ROUGH_FLOOR = math.inf  # floor_friction of a rough base: as rough as the sand (the solver caps it at tan φ)
 
 
 @dataclass(frozen=True)
@@ -27,9 +27,16 @@ class SimConfig:
         floor_friction: Coulomb friction coefficient μ_b of the table, dimensionless: sliding sand
             keeps a tangential velocity reduced by μ_b times the normal velocity the table takes
             away.  The default 0.5 is sand on the glass of a light table (glass ≈ 0.4–0.6, below
-            tan φ of the sand, so a heap can spread along the glass).  ``ROUGH_FLOOR`` (∞) holds
-            the sand where it is pressed on the table, the rough base of laboratory tests (grains
-            glued to the plate): the sand then shears within itself, at its own friction.
+            tan φ of the sand, so a heap can spread along the glass).  ``ROUGH_FLOOR`` (∞) is the
+            rough base of laboratory tests (grains glued to the plate), where the sand shears
+            within itself at its own friction.  The solver caps μ_b at the sand's tan φ
+            (``SandMaterial.friction_coefficient``), the most traction the sand next to the table
+            can pass on, so a rough floor is a table exactly as rough as the sand.  Holding the
+            table's grid nodes still instead (the rough floor before) is not the same: every step
+            it deletes the momentum that the grid transfer carries onto those nodes, a drag that
+            grows with the number of steps (a layer 4 cells deep, sheared down a 36° slope at
+            φ = 32°, sped up at 0.36 m/s² at cfl 0.4 and −0.07 at 0.1, against the continuum's
+            g(sin θ − tan φ cos θ) = 0.81; capped, 0.82 and 0.79).
         walls: keep the sand inside the canvas (the grid's x/y bounds) with smooth, frictionless
             walls on its edges (the glass or perspex side walls of a laboratory channel).
         substeps_per_launch: steps per CUDA-graph launch (and per host check for NaN and time);

@@ -71,6 +71,16 @@ class SandMaterial:
         return math.sqrt((self.lam + 2.0 * self.mu) / self.density)
 
     @property
+    def friction_coefficient(self) -> float:
+        """μ = tan φ, dimensionless: the ratio τ/σ_n at which the sand shears in a steady flow.
+
+        It is also the most tangential traction per unit normal stress that a table can pass on to
+        the sand touching it: a rougher table makes the sand shear within itself instead
+        (``MPMSolver`` caps ``SimConfig.floor_friction`` at it).
+        """
+        return math.tan(math.radians(self.friction_angle))
+
+    @property
     def mc_sine(self) -> float:
         """sin φ_MC = tan φ of the Mohr–Coulomb surface, dimensionless (``kernels.plasticity.mc_sine``).
 
@@ -81,7 +91,7 @@ class SandMaterial:
         deviator 2√3 sin φ_MC / (3 − sin φ_MC) times the mean stress: 1.46 times the simple shear's
         at φ = 32°, where a Drucker–Prager cone matched to the flows has one strength for both.
         """
-        return math.tan(math.radians(self.friction_angle))
+        return self.friction_coefficient
 
     @property
     def tip_strain(self) -> float:

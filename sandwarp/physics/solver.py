@@ -263,7 +263,7 @@ class MPMSolver:
             commands.append(launch(mpm.p2g, self.capacity, scatter))
         commands.append(launch(mpm.grid_update, tuple(dom.resolution),
                                [self.grid_mv, self.grid_m, self.dt, wp.vec3(*cfg.gravity_vector), origin,
-                                float(dom.dx), int(dom.floor_index), float(cfg.floor_friction), int(cfg.walls),
+                                float(dom.dx), int(dom.floor_index), self.floor_friction, int(cfg.walls),
                                 self.contact_center, self.contact_velocity, self.contact_params, self.gate]))
         commands.append(launch(mpm.g2p, self.capacity,
                                [self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.n_active_dev,
@@ -361,6 +361,13 @@ class MPMSolver:
     @property
     def last_dt(self) -> float:
         return float(self.dt.numpy()[0])
+
+    @property
+    def floor_friction(self) -> float:
+        """The table's Coulomb coefficient that the grid applies: ``SimConfig.floor_friction``, at most
+        the sand's ``SandMaterial.friction_coefficient`` (a rough floor, ∞, is a table exactly as rough
+        as the sand; see ``SimConfig.floor_friction``)."""
+        return min(float(self.config.floor_friction), self.material.friction_coefficient)
 
     # -- reading the state ----------------------------------------------------------------
 
