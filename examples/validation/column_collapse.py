@@ -87,7 +87,18 @@ with the step (+6.1 and −15.2 %), and no volume correction (+6.7 and −13.7 %
 matters little: +23.9 % at cfl 0.8, the step in seconds of the default 12-cell run, against +22 % at
 cfl 0.4. So at the same step the runout grows from +6 % at 12 cells to +24 % at 24, and the 12-cell
 figures sit near the law partly through a damping of the coarse grid that grows with the number of
-steps; the cause of that damping is not yet found. Rousseau, Métivet, Rousseau, Daviet &
+steps.  Two parts of that damping are found, one is not.  (1) The grid transfer: a round trip
+grid → particles → grid of APIC with quadratic B-splines (2 particles a cell, 1-D) keeps a sine wave
+of wavelength 4, 6, 8, 12, 16 and 32 cells with 18, 5, 1.7, 0.9, 0.1 and 0.007 % of its energy lost
+at every step, so every flow feature a few cells across is damped by the step; an elastic shear
+wave 8 cells long (plasticity off) decays faster at cfl 0.1 than at 0.4.  On a frictionless floor
+the fast a = 1.5 front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1, and with a FLIP
+share of 0.95 it is 1.67 and 1.71 L0: the step no longer matters there.  (2) The old rough base,
+whose still nodes took momentum out every step (capped now; see above).  (3) Not found: on the
+glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4 and −29 % at
+0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a second loss
+grows with the number of steps, although the floor's normal and friction impulses per second are
+the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau, Métivet, Rousseau, Daviet &
 Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients in granular collapses", J.
 Fluid Mech.) reproduce their experimental collapses (over inclined erodible beds) with a
 constant-friction continuum provided the friction is set to the avalanche (starting) angle, not to
