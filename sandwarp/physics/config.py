@@ -31,12 +31,10 @@ class SimConfig:
             rough base of laboratory tests (grains glued to the plate), where the sand shears
             within itself at its own friction.  The solver caps μ_b at the sand's tan φ
             (``SandMaterial.friction_coefficient``), the most traction the sand next to the table
-            can pass on, so a rough floor is a table exactly as rough as the sand.  Holding the
-            table's grid nodes still instead (the rough floor before) is not the same: every step
-            it deletes the momentum that the grid transfer carries onto those nodes, a drag that
-            grows with the number of steps (a layer 4 cells deep, sheared down a 36° slope at
-            φ = 32°, sped up at 0.36 m/s² at cfl 0.4 and −0.07 at 0.1, against the continuum's
-            g(sin θ − tan φ cos θ) = 0.81; capped, 0.82 and 0.79).
+            can pass on, so a rough floor is a table exactly as rough as the sand.  (Holding the
+            table's grid nodes still is not the same: every step it deletes the momentum that the
+            grid transfer carries onto them, a drag that grows with the number of steps;
+            ``examples/validation/incline.py`` has the figures.)
         walls: keep the sand inside the canvas (the grid's x/y bounds) with smooth, frictionless
             walls on its edges (the glass or perspex side walls of a laboratory channel).
         substeps_per_launch: steps per CUDA-graph launch (and per host check for NaN and time);

@@ -101,7 +101,7 @@ class SandMaterial:
         """
         if self.cohesion == 0.0:
             return 0.0
-        return self.cohesion / math.tan(math.radians(self.friction_angle)) / self.bulk_modulus
+        return self.cohesion / self.friction_coefficient / self.bulk_modulus
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
