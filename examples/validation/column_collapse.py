@@ -48,8 +48,8 @@ front at 48 cells lies under 0.3 mm of sand).  The body of the deposit converges
 it, thinner than a few grains, spreads the farther the finer the grid, since the continuum's only
 length is dx.  Real runouts depend on the grain size too (Warnett et al. 2014 find the spread of
 collapsed columns to depend on the column's size in grains).  On the rough base (``--floor
-rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6 % at 24 (a = 0.5, 1; heights −4
-to −9 %).  Before its friction was capped at tan φ the rough base held its grid nodes still, which
+rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6, +5, +7 % at 24 (heights −4 to
+−10 %).  Before its friction was capped at tan φ the rough base held its grid nodes still, which
 took momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1,
 −2 % at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
 48 cells, against −1 and −13 % on the glass: the body of the deposit came out the same on either
