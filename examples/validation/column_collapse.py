@@ -49,7 +49,8 @@ it, thinner than a few grains, spreads the farther the finer the grid, since the
 length is dx.  Real runouts depend on the grain size too (Warnett et al. 2014 find the spread of
 collapsed columns to depend on the column's size in grains).  On the rough base (``--floor
 rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6, +5, +7 % at 24 (heights −4 to
-−10 %).  Before its friction was capped at tan φ the rough base held its grid nodes still, which
+−10 %), and +26 % at 48 (a = 1.5, 55,296 particles, 30 min; its 1, 2 and 3 mm fronts at +10, −5 and
+−14 %): on this base too the runout grows with each halving of dx while the body converges.  Before its friction was capped at tan φ the rough base held its grid nodes still, which
 took momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1,
 −2 % at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
 48 cells, against −1 and −13 % on the glass: the body of the deposit came out the same on either
