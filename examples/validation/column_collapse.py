@@ -50,19 +50,20 @@ length is dx.  Real runouts depend on the grain size too (Warnett et al. 2014 fi
 collapsed columns to depend on the column's size in grains).  On the rough base (``--floor
 rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6, +5, +7 % at 24 (heights −4 to
 −10 %), and +26 % at 48 (a = 1.5, 55,296 particles, 30 min; its 1, 2 and 3 mm fronts at +10, −5 and
-−14 %): on this base too the runout grows with each halving of dx while the body converges.  Before its friction was capped at tan φ the rough base held its grid nodes still, which
-took momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1,
-−2 % at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
+−14 %): on this base too the runout grows with each halving of dx while the body converges.
+Before its friction was capped at tan φ the rough base held its grid nodes still, which took
+momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1, −2 %
+at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
 48 cells, against −1 and −13 % on the glass: the body of the deposit came out the same on either
 base, only the toe differed.
 The base is not what depends on dx: a block of this sand sliding on the glass at 0.5 m/s stops after
 28.8, 29.0 and 29.4 mm at dx = 5, 2.5 and 1.25 mm (Coulomb, v²/2μg: 25.5 mm), and a sheet one to
 eight particles thick (1.25–10 mm at dx = 2.5 mm) after 25.7–29.0 mm, so the thin toe is not sliding
 on a too slippery floor: it is the flow that thins it.  Tried, not kept: a μ(I) rise of the
-friction (Jop, Forterre & Pouliquen 2006, Δμ = 0.26, I₀ = 0.279, grain 0.5 mm) gives the flow a length scale; it shortens the
-runouts (a = 0.5: −24 % at 12 cells and −9 % at 24; a = 1.5: −5 % and +3 %; a = 1 and 3 at 12: −20 %
-and −11 %; at 6 cells, dx = 5 mm on the same column, −33, −33, −24, −27 %) but they still grow with
-each halving of dx, by 8–15 % instead of 16–21 %.
+friction (Jop, Forterre & Pouliquen 2006, Δμ = 0.26, I₀ = 0.279, grain 0.5 mm) gives the flow a
+length scale; it shortens the runouts (a = 0.5: −24 % at 12 cells and −9 % at 24; a = 1.5: −5 % and
++3 %; a = 1 and 3 at 12: −20 % and −11 %; at 6 cells, dx = 5 mm on the same column, −33, −33, −24,
+−27 %) but they still grow with each halving of dx, by 8–15 % instead of 16–21 %.
 
 The time step (a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is cfl·dx/(c + v), c the
 elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2 and −24.9 % at cfl 0.7,
@@ -74,8 +75,9 @@ seconds. It is the collapse, not the settling behind the gate (settled at cfl 0.
 above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow on it is partly: on the rough base the
 runout is −9 % at cfl 0.4 and −27 % at 0.1 (−16 and −27 % on the still nodes of the old rough base),
 a spread of 18 points against the glass's 21; at 6 cells on a floor of friction 0.3 it is +18 and
-−18 %, and even on a frictionless floor the front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1,
-so the loss is in the flowing sand, and the floor's friction turns it into runout. A guess:
+−18 %, and even on a frictionless floor the front at 0.1 s has reached 1.41 L0 at cfl 0.4 and
+1.20 L0 at 0.1, so the loss is in the flowing sand, and the floor's friction turns it into runout.
+A guess:
 grid-scale velocity noise that the one-sided conditions (the floor's friction, which acts on
 downward node velocity only, and the yield surface) rectify at every step, so it damps by the step.
 Against it: with 3³ particles a cell (``common.PPC`` 3; less noise) the spread is still 18 points
@@ -99,17 +101,18 @@ whose still nodes took momentum out every step (capped now; see above).  (3) Not
 glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4 and −29 % at
 0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a second loss
 grows with the number of steps, although the floor's normal and friction impulses per second are
-the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau, Métivet, Rousseau, Daviet &
-Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients in granular collapses", J.
-Fluid Mech.) reproduce their experimental collapses (over inclined erodible beds) with a
-constant-friction continuum provided the friction is set to the avalanche (starting) angle, not to
-the stop angle as generally done (our φ, ``SandMaterial.friction_angle``, is the stop angle), and
-discuss a hysteretic friction.  Tried, not kept: sand that did not yield in the step before held to
-the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they are (a = 0.5 −17 %,
-a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported yields whatever its
-static strength, and the sand then flows at φ (on the deposits' slope it did not help either:
-``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5) it is −11.1 % at 12 cells and +6.1 % at 24 (cfl
-0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at 12 cells: −29.7 % against −17 %.
+the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau, Métivet,
+Rousseau, Daviet & Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients in
+granular collapses", J. Fluid Mech.) reproduce their experimental collapses (over inclined erodible
+beds) with a constant-friction continuum provided the friction is set to the avalanche (starting)
+angle, not to the stop angle as generally done (our φ, ``SandMaterial.friction_angle``, is the stop
+angle), and discuss a hysteretic friction.  Tried, not kept: sand that did not yield in the step
+before held to the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they are
+(a = 0.5 −17 %, a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported yields
+whatever its static strength, and the sand then flows at φ (on the deposits' slope it did not help
+either: ``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5) it is
+−11.1 % at 12 cells and +6.1 % at 24 (cfl 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at 12
+cells: −29.7 % against −17 %.
 """
 
 from __future__ import annotations
