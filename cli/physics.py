@@ -28,6 +28,10 @@ _MATERIAL_OPTIONS = [
     click.option("--friction-angle", type=float, default=None,
                  help="Friction angle: the slope where sand flows stop, degrees, below 45 (default 32)."),
     click.option("--cohesion", type=float, default=None, help="Cohesion, Pa (default 0, dry sand)."),
+    click.option("--grain-diameter", type=float, default=None,
+                 help="Grain diameter, m: the length of the μ(I) friction rise of fast flows (default 5e-4)."),
+    click.option("--friction-rise", type=float, default=None,
+                 help="Rise Δμ of the friction coefficient in fast flows (μ(I) rheology; default 0.26, 0: none)."),
 ]
 
 

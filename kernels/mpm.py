@@ -28,7 +28,7 @@ for them, so arrays can be allocated once with room for later sand.
 
 import warp as wp
 
-from sandwarp.kernels.plasticity import return_mapping
+from sandwarp.kernels.plasticity import InertialRise, return_mapping, rise_in_step
 from sandwarp.kernels.sand_tools import (MAX_CONTACTS, ContactParams, FreezeParams, GateParams, gate_velocity, is_frozen,
                                         smear_velocity)
 from sandwarp.kernels.stencil import (affine_momentum, clamp_to_box, node_momentum, node_offset, node_weight,
@@ -284,6 +284,7 @@ def g2p(
     lam: float,
     sine: float,
     tip: float,
+    rate: InertialRise,
     freeze: wp.array(dtype=FreezeParams),
     contact_center: wp.array(dtype=wp.vec3),
     contact_params: wp.array(dtype=ContactParams),
@@ -296,6 +297,8 @@ def g2p(
     radius from every active contact and slower than the threshold (the wake threshold when it was
     held still the step before) is held still (v = 0, C = 0, F unchanged) but keeps scattering its
     mass.  Positions are clamped to stay one cell inside the grid and above the table.  ``bad[0]`` is set when a non-finite value appears.
+    Plasticity: ``plasticity.return_mapping`` with the μ(I) rise ``rate`` (its ``inertia`` d √ρ_s / μ,
+    divided by this step's h here).
     """
     p = wp.tid()
     if p >= n_active[0] or dt[0] <= 0.0:
@@ -328,7 +331,7 @@ def g2p(
     hi = origin + dx * wp.vec3(float(nx - 2), float(ny - 2), float(nz - 2))
     moved = clamp_to_box(xp + h * new_v, lo, hi)
     f_trial = (wp.identity(3, dtype=float) + h * new_c) * deform[p]
-    state = return_mapping(f_trial, volume_correction[p], mu, lam, sine, tip)
+    state = return_mapping(f_trial, volume_correction[p], mu, lam, sine, tip, rise_in_step(rate, h))
     tau = state.stress
     speed = wp.length(new_v)
     if not (wp.isfinite(speed) and wp.isfinite(moved[0] + moved[1] + moved[2])

@@ -8,8 +8,11 @@ a cone cannot have both (one matched to surface flows holds poured heaps 6–10�
 repose; one matched to compression lets flows run on 4° too steep).  With compressive principal
 stresses c₁ ≥ c₂ ≥ c₃ the surface is c₁ − c₃ = (c₁ + c₃) sin φ_MC, with sin φ_MC = tan φ
 (``mc_sine``), so that a steady simple shear (c₂ the mean, the flow's state) yields at
-τ = tan φ · σ_n and surface flows stop at the slope φ.  The plastic flow is deviatoric (no
-dilatancy, the critical state of a flowing sand).  Units: stresses in Pa, strains dimensionless.
+τ = tan φ · σ_n and surface flows stop at the slope φ.  In a flow the friction rises with the
+inertial number I = γ̇ d / √(p/ρ_s) (the μ(I) rheology of GDR MiDi 2004 and Jop, Forterre &
+Pouliquen 2006: μ(I) = μ_s + Δμ · I / (I₀ + I)), solved implicitly with the return
+(``inertial_sine``, ``InertialRise``).  The plastic flow is deviatoric (no dilatancy, the
+critical state of a flowing sand).  Units: stresses in Pa, strains dimensionless.
 """
 
 import warp as wp
@@ -17,6 +20,57 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 SIGMA_MIN = wp.constant(1.0e-6)  # floor on singular values before the logarithm
+MAX_SINE = wp.constant(0.98)  # most sin φ_MC the rate rise reaches (c_b ≥ 0.01 c_a on the surface)
+MAX_RISE_ARGUMENT = wp.constant(1.0e8)  # B in ``inertial_sine`` beyond which μ(I) is saturated
+
+
+@wp.struct
+class InertialRise:
+    """The μ(I) rise of the friction in one time step (``SandMaterial`` fields; 0 ``rise``: rate-independent).
+
+    rise: Δμ = μ₂ − μ_s, dimensionless; i0: I₀, dimensionless; inertia: d √ρ_s / (μ h), with d the
+    grain diameter (m), ρ_s the grains' density (kg/m³), μ the shear modulus (Pa) and h the step
+    (s), so that a return that takes δ Pa off the shear stress, a plastic shear rate
+    γ̇ = δ / (μ h), has the inertial number I = inertia · δ / √p at the mean pressure p (Pa).
+    """
+
+    rise: float
+    i0: float
+    inertia: float
+
+
+@wp.func
+def rise_in_step(rate: InertialRise, h: float) -> InertialRise:
+    """``rate`` whose ``inertia`` is d √ρ_s / μ (the solver's, for any step) for a step of h seconds."""
+    out = InertialRise()
+    out.rise = rate.rise
+    out.i0 = rate.i0
+    out.inertia = rate.inertia / h
+    return out
+
+
+@wp.func
+def inertial_sine(f: float, s_sum: float, p: float, sine: float, rate: InertialRise) -> float:
+    """sin φ_MC at the plastic shear rate of the return itself: the μ(I) of a yielding state.
+
+    ``f`` > 0 is the trial yield value (c_a − c_b) − (c_a + c_b) sin φ_MC (Pa) at the quasi-static
+    surface ``sine``, ``s_sum`` = c_a + c_b and ``p`` the mean pressure (Pa).  The face return takes
+    δ = y·f/2 off c_a − c_b and must end on the surface of μ(I(δ)):
+    f (1 − y) = s_sum · Δμ · B y / (1 + B y), B = inertia · f / (2 I₀ √p), whose root in (0, 1]
+    is y = 2 / (q + √(q² + 4B)), q = 1 + B (A − 1), A = s_sum Δμ / f (the other form of the same
+    root for q < 0).  Returns sine + Δμ · B y / (1 + B y), at most ``MAX_SINE``.
+    """
+    if rate.rise <= 0.0:
+        return sine
+    b = wp.min(rate.inertia * f / (2.0 * rate.i0 * wp.sqrt(wp.max(p, 1.0e-12))), MAX_RISE_ARGUMENT)
+    q = 1.0 + b * (s_sum * rate.rise / f - 1.0)
+    root = wp.sqrt(q * q + 4.0 * b)
+    y = float(0.0)
+    if q >= 0.0:
+        y = 2.0 / (q + root)
+    else:
+        y = (root - q) / (2.0 * b)
+    return wp.min(sine + rate.rise * b * y / (1.0 + b * y), MAX_SINE)
 
 
 @wp.func
@@ -49,7 +103,7 @@ def mc_yield(eps: wp.vec3, mu: float, lam: float, sine: float) -> float:
 
 
 @wp.func
-def mc_project(eps: wp.vec3, mu: float, lam: float, sine: float, tip: float) -> wp.vec3:
+def mc_project(eps: wp.vec3, mu: float, lam: float, sine: float, tip: float, rate: InertialRise) -> wp.vec3:
     """Return principal Hencky strains ε to the Mohr–Coulomb surface at their mean stress.
 
     ``tip`` is the trace of the strain at the apex (0 without cohesion; cohesion c moves it to
@@ -60,7 +114,9 @@ def mc_project(eps: wp.vec3, mu: float, lam: float, sine: float, tip: float) -> 
     c_a and gives it to c_b (the potential c_a − c_b, c_m kept).  If that passes c_m the state
     returns to an edge instead, where two faces meet at the same p: triaxial extension
     (c_a = c_m = 3p(1 + s)/(3 + s), c_b = 3p(1 − s)/(3 + s)) or triaxial compression, the state
-    under a heap (c_a = 3p(1 + s)/(3 − s), c_m = c_b = 3p(1 − s)/(3 − s)), s = sin φ_MC.
+    under a heap (c_a = 3p(1 + s)/(3 − s), c_m = c_b = 3p(1 − s)/(3 − s)), s = sin φ_MC.  A state
+    beyond the quasi-static surface ``sine`` returns to the surface of its own shear rate
+    (``inertial_sine``; the same s for the edges).
     """
     shift = wp.vec3(tip / 3.0)
     e = eps - shift
@@ -86,6 +142,10 @@ def mc_project(eps: wp.vec3, mu: float, lam: float, sine: float, tip: float) -> 
     if f <= 0.0:
         return eps
     p = (c[0] + c[1] + c[2]) / 3.0
+    sine = inertial_sine(f, ca + cb, p, sine, rate)
+    f = (ca - cb) - (ca + cb) * sine
+    if f <= 0.0:  # inside the surface of MAX_SINE
+        return eps
     new_a = ca - 0.5 * f
     new_b = cb + 0.5 * f
     new_m = c[im]
@@ -130,7 +190,8 @@ class ElasticState:
 
 
 @wp.func
-def return_mapping(f_trial: wp.mat33, vc: float, mu: float, lam: float, sine: float, tip: float) -> ElasticState:
+def return_mapping(f_trial: wp.mat33, vc: float, mu: float, lam: float, sine: float, tip: float,
+                   rate: InertialRise) -> ElasticState:
     """Mohr–Coulomb plasticity (``mc_project``) of a trial elastic deformation gradient, with volume correction.
 
     F_trial = U diag(σ) Vᵀ (``wp.svd3``), ε = log σ.  The volume correction v_c (Tampubolon et al.
@@ -144,7 +205,7 @@ def return_mapping(f_trial: wp.mat33, vc: float, mu: float, lam: float, sine: fl
     vv = wp.mat33()
     wp.svd3(f_trial, u, sig, vv)
     eps_trial = log_singular(sig)
-    eps = mc_project(eps_trial + wp.vec3(vc / 3.0), mu, lam, sine, tip)
+    eps = mc_project(eps_trial + wp.vec3(vc / 3.0), mu, lam, sine, tip, rate)
     out = ElasticState()
     out.deform = u * wp.diag(wp.vec3(wp.exp(eps[0]), wp.exp(eps[1]), wp.exp(eps[2]))) * wp.transpose(vv)
     out.stress = hencky_kirchhoff(u, eps, mu, lam)

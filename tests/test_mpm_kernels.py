@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 
 from sandwarp.kernels import plasticity
-from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.material import PACKING_FRACTION, SandMaterial
 
 MAT = SandMaterial()
 MU, LAM, SINE = MAT.mu, MAT.lam, MAT.mc_sine
@@ -17,7 +17,7 @@ MU, LAM, SINE = MAT.mu, MAT.lam, MAT.mc_sine
 def _project(eps: wp.array(dtype=wp.vec3), mu: float, lam: float, sine: float, tip: float,
              out: wp.array(dtype=wp.vec3), yield_out: wp.array(dtype=float)):
     i = wp.tid()
-    e = plasticity.mc_project(eps[i], mu, lam, sine, tip)
+    e = plasticity.mc_project(eps[i], mu, lam, sine, tip, plasticity.InertialRise())  # rise 0: rate-independent
     out[i] = e
     yield_out[i] = plasticity.mc_yield(e - wp.vec3(tip / 3.0), mu, lam, sine)
 
@@ -40,7 +40,7 @@ def _hencky_of(f: wp.array(dtype=wp.mat33), mu: float, lam: float, eps_out: wp.a
 def _return_map(f: wp.array(dtype=wp.mat33), vc: wp.array(dtype=float), mu: float, lam: float, sine: float,
                 deform: wp.array(dtype=wp.mat33), tau: wp.array(dtype=wp.mat33), vc_out: wp.array(dtype=float)):
     i = wp.tid()
-    s = plasticity.return_mapping(f[i], vc[i], mu, lam, sine, 0.0)
+    s = plasticity.return_mapping(f[i], vc[i], mu, lam, sine, 0.0, plasticity.InertialRise())
     deform[i] = s.deform
     tau[i] = s.stress
     vc_out[i] = s.volume_correction
@@ -224,3 +224,46 @@ def test_volume_correction_keeps_reloosened_sand_stress_free(device):
     np.testing.assert_allclose(np.diag(tau[0]), 2 * MU * eps + LAM * 3 * eps, rtol=1e-3)
     np.testing.assert_allclose(deform[0], np.eye(3) * np.exp(eps), atol=1e-6)
     np.testing.assert_allclose(vc3[0], 0.0, atol=1e-6)
+
+
+@wp.kernel
+def _shear_steadily(rates: wp.array(dtype=float), strain_per_step: float, steps: int, pressure: float, mu: float,
+                    lam: float, sine: float, rate: plasticity.InertialRise, ratio: wp.array(dtype=float),
+                    mean: wp.array(dtype=float)):
+    """Simple shear v_x = γ̇ z of a material point at the pressure (Pa), ``steps`` steps of γ̇h each."""
+    i = wp.tid()
+    h = strain_per_step / rates[i]
+    grad = wp.mat33(0.0, 0.0, rates[i], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    f = wp.identity(3, dtype=float) * wp.exp(-pressure / (3.0 * lam + 2.0 * mu))
+    vc = float(0.0)
+    tau = wp.mat33(0.0)
+    for _ in range(steps):
+        state = plasticity.return_mapping((wp.identity(3, dtype=float) + h * grad) * f, vc, mu, lam, sine, 0.0,
+                                          plasticity.rise_in_step(rate, h))
+        f = state.deform
+        vc = state.volume_correction
+        tau = state.stress
+    ratio[i] = tau[0, 2] / -tau[2, 2]
+    mean[i] = -(tau[0, 0] + tau[1, 1] + tau[2, 2]) / 3.0
+
+
+@pytest.mark.parametrize("rise", [0.0, MAT.friction_rise])
+def test_a_steady_simple_shear_flows_at_the_friction_of_its_inertial_number(device, rise):
+    """τ/σ_n of a steady simple shear is μ(I) = tan φ + Δμ I/(I₀ + I), I = γ̇ d √(ρ_s/p) (Jop et al. 2006).
+
+    Rates from the quasi-static I = 1e-3 to the saturated I = 2; with no rise it is tan φ at every rate."""
+    mat = SandMaterial(friction_rise=rise)
+    pressure, target_i = 200.0, np.array([1e-3, 0.03, 0.3, 2.0])
+    grains = mat.density / PACKING_FRACTION
+    rates = target_i / (mat.grain_diameter * math.sqrt(grains / pressure))
+    rate = plasticity.InertialRise()
+    rate.rise, rate.i0, rate.inertia = mat.friction_rise, mat.inertial_number_scale, mat.rate_inertia
+    ratio, mean = (wp.zeros(len(rates), dtype=float, device=device) for _ in range(2))
+    wp.launch(_shear_steadily, dim=len(rates), device=device,
+              inputs=[wp.array(rates.astype(np.float32), dtype=float, device=device), 1e-4, 1000, pressure, mat.mu,
+                      mat.lam, mat.mc_sine, rate, ratio, mean])
+    inertial = rates * mat.grain_diameter * np.sqrt(grains / mean.numpy())
+    expected = mat.friction_coefficient + rise * inertial / (mat.inertial_number_scale + inertial)
+    np.testing.assert_allclose(ratio.numpy(), expected, rtol=0.02)
+    if rise:
+        assert ratio.numpy()[-1] > mat.friction_coefficient + 0.8 * rise  # the rise is there, nearly saturated

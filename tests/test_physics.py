@@ -10,7 +10,7 @@ from cli_helpers import run_cli
 from sandwarp.errors import SandwarpError
 from sandwarp.physics.config import ROUGH_FLOOR, SimConfig
 from sandwarp.physics.edits import parse_edits
-from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.material import OPTIONAL_KEYS, SandMaterial
 from sandwarp.physics.particles import Domain, Particles, load_particles, save_particles
 from sandwarp.physics.render import column_maps
 from sandwarp.physics.simulate import sim_frames, simulate
@@ -128,8 +128,9 @@ def test_poured_pile_is_a_settled_cone_no_steeper_than_the_friction_angle():
     """Sand poured from a point onto the glass settles into a cone near φ, not a cliff.
 
     The stream leaves the nozzle at half the rest density, as ``simulate`` pours.  This cone is
-    about three cells high: at that resolution the Mohr–Coulomb sand stands up to 3° off φ (34.4°
-    here; ``examples/validation/angle_of_repose.py`` measures the default resolution and finer).
+    about three cells high: at that resolution the Mohr–Coulomb sand stands up to 4° off φ (35.1°
+    here with the μ(I) rise of the friction, 34.4° without; ``examples/validation/angle_of_repose.py``
+    measures the default resolution, where the same sand stands at 31.9°, and finer).
     """
     dx, side = 0.005, 0.16
     dom = Domain.around_canvas((32, 32), side / 32, dx, 0.06)
@@ -152,7 +153,7 @@ def test_poured_pile_is_a_settled_cone_no_steeper_than_the_friction_angle():
     assert sol.n_active == count and np.abs(sol.velocities()).max() < 0.02  # all poured, settled
     assert np.all((x[:, :2] >= 0.0) & (x[:, :2] <= side))  # on the canvas
     slope = radial_slope_degrees(x, head, dx / 2)
-    assert 15.0 < slope < material.friction_angle + 3.0, slope
+    assert 15.0 < slope < material.friction_angle + 4.0, slope
     r = np.hypot(x[:, 0] - head[0], x[:, 1] - head[1])
     inner, outer = np.percentile(x[r < 0.01, 2], 95), np.percentile(x[(r > 0.03) & (r < 0.04), 2], 95)
     assert inner > outer + 0.005  # a cone: highest under the nozzle
@@ -317,12 +318,16 @@ def test_particles_roundtrip_and_refusals(tmp_path):
     assert str(data["format"]) == "sandwarp.particles/1"
     assert set(json.loads(str(data["domain"]))) == {"origin", "dx", "resolution", "world_per_pixel", "image_size"}
     assert set(json.loads(str(data["material"]))) == {"density", "youngs_modulus", "poisson_ratio",
-                                                      "friction_angle", "cohesion"}
+                                                      "friction_angle", "cohesion", *OPTIONAL_KEYS}
 
     def broken(name, **changes):
         out = tmp_path / f"{name}.npz"
         np.savez(out, **{**data, **changes})
         return out
+
+    first_five = {k: v for k, v in json.loads(str(data["material"])).items() if k not in OPTIONAL_KEYS}
+    older = load_particles(broken("older", material=np.array(json.dumps(first_five))))
+    assert older.material == p.material  # a file written before the μ(I) keys gets their defaults
 
     bad_pos = data["positions"].copy()
     bad_pos[3, 1] = np.nan
@@ -333,6 +338,7 @@ def test_particles_roundtrip_and_refusals(tmp_path):
         ("nan", {"positions": bad_pos}, "NaN"),
         ("huge", {"domain": np.array(json.dumps(huge))}, "too large"),
         ("material", {"material": np.array("{}")}, "material"),
+        ("grain", {"material": np.array(json.dumps({**first_five, "grain_diameter": 1.0}))}, "grain_diameter"),
     ]:
         with pytest.raises(SandwarpError, match=message):
             load_particles(broken(name, **changes))

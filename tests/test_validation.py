@@ -44,10 +44,22 @@ def test_a_short_column_keeps_its_top_and_spreads_along_the_channel():
     assert r["runout"] + bin_over_l0 >= toe["1 mm"] >= toe["2 mm"] >= toe["3 mm"] > 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="on a rough base as rough as the sand the failed face stands at 29.9 degrees, "
-                   "2.1 under phi = 32 (31.9 on the old rough base, which held its nodes still; angle_of_repose.py)")
+def test_a_tall_column_runs_out_shorter_with_the_friction_rise_of_fast_flows():
+    """μ(I): the fast flow of a collapsing a = 3 column meets more friction than the quasi-static tan φ.
+
+    At this coarse size the runout is 7.5 % shorter with the default rise than without (2.80 and
+    3.03 L0); the slow a = 1 collapse runs out nearly the same (0.78 L0 both)."""
+    rate_independent = column_collapse.collapse(3.0, column_collapse.FAST_CELLS, friction_rise=0.0)
+    rising = column_collapse.collapse(3.0, column_collapse.FAST_CELLS)
+    assert rising["friction_rise"] > 0.0 and rising["runout"] < 0.95 * rate_independent["runout"]
+
+
 def test_a_steep_face_collapses_to_the_friction_angle():
-    """A face far steeper than φ fails and the deposit stands at the angle of repose (within 2°)."""
+    """A face far steeper than φ fails and the deposit stands at the angle of repose (within 2°).
+
+    On the rough base it stands at 30.0° for φ = 32° with the μ(I) rise (29.9° without it, 31.9° on
+    the old rough base that held its nodes still; ``angle_of_repose.py``): at the edge of the bound.
+    """
     phi, dx = 32.0, 0.0025
     spacing = dx / common.PPC
     height, run = 8 * dx, 8 * dx / math.tan(math.radians(60.0))

@@ -124,6 +124,7 @@ import numpy as np
 
 import common
 from sandwarp.physics.config import ROUGH_FLOOR, SimConfig
+from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.solver import MPMSolver
 
 DX = 0.0025  # m, default cell
@@ -177,7 +178,7 @@ def lift_gate(sol: MPMSolver, stand, top: float, speed: float, chunk: float = 2e
 
 def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, floor: float = GLASS,
              device: str = "cpu", width_cells: int = 2, release: float | None = None,
-             cfl: float = SimConfig.cfl) -> dict:
+             cfl: float = SimConfig.cfl, friction_rise: float = SandMaterial.friction_rise) -> dict:
     """Collapse one column; the figures of its deposit (see the module docstring).
 
     ``release``: None lifts the gate at once (the dam break of the laboratory laws); a number
@@ -189,7 +190,7 @@ def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, fl
     length = math.ceil((1.5 * reach + 4 * dx) / dx) * dx
     width, height = width_cells * dx, 1.1 * H0 + 3 * dx
     spacing = dx / common.PPC
-    mat, cfg = common.material(phi), common.config(floor, cfl=cfl)
+    mat, cfg = common.material(phi, friction_rise), common.config(floor, cfl=cfl)
     x = common.lattice((0.0, 0.0, 0.0), (L0, width, H0), spacing)
     with common.Timer(f"collapse, a = {a:g}, {cells} cells across") as timer:
         gate = MPMSolver(common.sand(x, spacing, common.channel(L0, width, height, dx), mat), cfg, device)
@@ -210,7 +211,7 @@ def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, fl
     toe = {f"{t * 1e3:g} mm": runout_where_thick(centres, top, t, spacing, L0) for t in TOE_THICKNESSES}
     hl = height_law(a)
     return {
-        "aspect": a, "release": release, "cfl": cfl, "L0_m": L0, "H0_m": H0, "cells_across": cells, "dx_m": dx, "phi_deg": phi,
+        "aspect": a, "release": release, "cfl": cfl, "friction_rise": friction_rise, "L0_m": L0, "H0_m": H0, "cells_across": cells, "dx_m": dx, "phi_deg": phi,
         "floor_friction": "rough" if math.isinf(floor) else floor,
         "runout": runout, "runout_law": law, "runout_error": None if law is None else common.relative_error(runout, law),
         "runout_branches": [1.2 * a, 1.9 * a ** (2.0 / 3.0)], "runout_at_thickness": toe,
@@ -263,17 +264,22 @@ def main(argv=None) -> int:
                     help="lift the gate at this share of sqrt(g H0), in (0, 10] (default: at once)")
     ap.add_argument("--cfl", type=float, default=SimConfig.cfl,
                     help=f"CFL number of the time step, in (0, 1] (default {SimConfig.cfl:g})")
+    ap.add_argument("--friction-rise", type=float, default=SandMaterial.friction_rise,
+                    help=f"the sand's μ(I) rise Δμ, in [0, 2] (default {SandMaterial.friction_rise:g}; 0: rate-independent)")
     args = ap.parse_args(argv)
     if args.release is not None and not 0.0 < args.release <= 10.0:
         ap.error("--release must be in (0, 10]")
     if not 0.0 < args.cfl <= 1.0:
         ap.error("--cfl must be in (0, 1]")
+    if not 0.0 <= args.friction_rise <= 2.0:
+        ap.error("--friction-rise must be in [0, 2]")
     aspects = [float(v) for v in args.aspects.split(",")] if args.aspects else ([1.0, 3.0] if args.fast else list(ASPECTS))
     cells = (args.cells or (FAST_CELLS if args.fast else CELLS)) * args.refine
     dx = DX / args.refine
     rows = []
     for a in aspects:
-        r = collapse(a, cells, dx, args.phi, FLOORS[args.floor], args.device, release=args.release, cfl=args.cfl)
+        r = collapse(a, cells, dx, args.phi, FLOORS[args.floor], args.device, release=args.release, cfl=args.cfl,
+                     friction_rise=args.friction_rise)
         rows.append(r)
         err = "transition" if r["runout_error"] is None else f"{100 * r['runout_error']:+.0f}%"
         print(f"a={a:g}: runout {r['runout']:.2f} (law {r['runout_law'] or float('nan'):.2f}, {err}), "

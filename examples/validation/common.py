@@ -162,9 +162,9 @@ class Timer:
             print(f"  {self.label}: t = {t:.3f} s simulated, {now - self.t0:.0f} s", file=sys.stderr, flush=True)
 
 
-def material(phi: float) -> SandMaterial:
-    """The default sand with friction angle ``phi`` (degrees)."""
-    return SandMaterial(friction_angle=float(phi))
+def material(phi: float, friction_rise: float = SandMaterial.friction_rise) -> SandMaterial:
+    """The default sand with friction angle ``phi`` (degrees) and μ(I) rise ``friction_rise`` (0: none)."""
+    return SandMaterial(friction_angle=float(phi), friction_rise=float(friction_rise))
 
 
 def config(floor: float, incline: float = 0.0, cfl: float = SimConfig.cfl) -> SimConfig:

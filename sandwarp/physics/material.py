@@ -10,6 +10,14 @@ from sandwarp import safe_json
 from sandwarp.errors import SandwarpError
 
 
+PACKING_FRACTION = 0.6  # solid fraction of the poured sand: the grains' density is density / 0.6
+MAX_GRAIN_DIAMETER = 0.01  # m, gravel
+MAX_FRICTION_RISE = 2.0
+MAX_INERTIAL_NUMBER_SCALE = 10.0
+#: keys added to the ``material`` JSON after the first five; a file without them gets their defaults
+OPTIONAL_KEYS = ("grain_diameter", "friction_rise", "inertial_number_scale")
+
+
 @dataclass(frozen=True)
 class SandMaterial:
     """Dry sand for the MPM solver; every field can be overridden.
@@ -27,6 +35,14 @@ class SandMaterial:
             angles).  The Mohr–Coulomb surface is matched to it in simple shear (``mc_sine``);
             below 45°, where tan φ < 1.
         cohesion: cohesion c, Pa (0 for dry sand; > 0 lets the sand take tension up to c·cot φ).
+        grain_diameter: d, m: the length of the μ(I) rheology (GDR MiDi 2004; Jop, Forterre &
+            Pouliquen 2006, Nature 441, 727): in a flow sheared at γ̇ under the pressure p the
+            friction is μ(I) = tan φ + Δμ · I / (I₀ + I), I = γ̇ d / √(p/ρ_s) the inertial number,
+            ρ_s = density / ``PACKING_FRACTION`` the grains' density.  Default 0.5 mm, the beads
+            whose Δμ and I₀ these defaults are.
+        friction_rise: Δμ = μ₂ − tan φ, dimensionless: how much the friction of a fast flow rises
+            above the quasi-static tan φ (0.26 for Jop et al.'s beads; 0: rate-independent).
+        inertial_number_scale: I₀, dimensionless: the inertial number of half the rise (0.279).
     """
 
     density: float = 1600.0
@@ -34,6 +50,9 @@ class SandMaterial:
     poisson_ratio: float = 0.3
     friction_angle: float = 32.0
     cohesion: float = 0.0
+    grain_diameter: float = 5.0e-4
+    friction_rise: float = 0.26
+    inertial_number_scale: float = 0.279
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -48,6 +67,14 @@ class SandMaterial:
             raise SandwarpError(f"material: friction_angle must be in (0, 45) degrees, got {self.friction_angle}")
         if self.cohesion < 0:
             raise SandwarpError(f"material: cohesion must be ≥ 0, got {self.cohesion}")
+        if not 0.0 < self.grain_diameter <= MAX_GRAIN_DIAMETER:
+            raise SandwarpError(f"material: grain_diameter must be in (0, {MAX_GRAIN_DIAMETER}] m, "
+                                f"got {self.grain_diameter}")
+        if not 0.0 <= self.friction_rise <= MAX_FRICTION_RISE:
+            raise SandwarpError(f"material: friction_rise must be in [0, {MAX_FRICTION_RISE}], got {self.friction_rise}")
+        if not 0.0 < self.inertial_number_scale <= MAX_INERTIAL_NUMBER_SCALE:
+            raise SandwarpError(f"material: inertial_number_scale must be in (0, {MAX_INERTIAL_NUMBER_SCALE}], "
+                                f"got {self.inertial_number_scale}")
 
     @property
     def mu(self) -> float:
@@ -103,19 +130,28 @@ class SandMaterial:
             return 0.0
         return self.cohesion / self.friction_coefficient / self.bulk_modulus
 
+    @property
+    def rate_inertia(self) -> float:
+        """d √ρ_s / μ, m·(kg/m³)^½/Pa: divided by a step h it is ``kernels.plasticity.InertialRise.inertia``.
+
+        A return that takes δ Pa off the shear stress in a step h is a plastic shear rate δ/(μ h),
+        so its inertial number is I = (rate_inertia / h) · δ / √p.
+        """
+        return self.grain_diameter * math.sqrt(self.density / PACKING_FRACTION) / self.mu
+
     def to_json(self) -> str:
         return json.dumps(asdict(self))
 
     @classmethod
     def from_json(cls, text: str) -> "SandMaterial":
-        """Parse the ``material`` JSON string of particles.npz (all five keys required)."""
+        """Parse the ``material`` JSON string of particles.npz (the first five keys required, ``OPTIONAL_KEYS`` not)."""
         try:
             data = safe_json.loads(text, max_depth=4, max_bytes=64 * 1024)
         except safe_json.JSONLimitError as exc:
             raise SandwarpError(f"particles: material is not valid JSON ({exc})") from None
         if not isinstance(data, dict):
             raise SandwarpError("particles: material must be a JSON object")
-        names = [f.name for f in fields(cls)]
+        names = [f.name for f in fields(cls) if f.name in data or f.name not in OPTIONAL_KEYS]
         missing = [n for n in names if n not in data]
         if missing:
             raise SandwarpError(f"particles: material lacks {', '.join(missing)}")

@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from sandwarp.errors import SandwarpError
-from sandwarp.kernels import mpm, p2g_blocks, sand_tools
+from sandwarp.kernels import mpm, p2g_blocks, plasticity, sand_tools
 from sandwarp.physics.config import SimConfig
 from sandwarp.physics.material import SandMaterial
 from sandwarp.physics.memory import check_solver_memory
@@ -268,7 +268,7 @@ class MPMSolver:
         commands.append(launch(mpm.g2p, self.capacity,
                                [self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.n_active_dev,
                                 self.dt, self.grid_mv, origin, float(dom.dx), float(mat.mu), float(mat.lam),
-                                float(mat.mc_sine), float(mat.tip_strain), self.freeze, self.contact_center,
+                                float(mat.mc_sine), float(mat.tip_strain), self.inertial_rise, self.freeze, self.contact_center,
                                 self.contact_params, self.max_speed, self.bad]))
         return commands
 
@@ -368,6 +368,14 @@ class MPMSolver:
         the sand's ``SandMaterial.friction_coefficient`` (a rough floor, ∞, is a table exactly as rough
         as the sand; see ``SimConfig.floor_friction``)."""
         return min(float(self.config.floor_friction), self.material.friction_coefficient)
+
+    @property
+    def inertial_rise(self) -> plasticity.InertialRise:
+        """The material's μ(I) rise for ``g2p`` (``kernels.plasticity.InertialRise``, inertia d √ρ_s / μ)."""
+        out = plasticity.InertialRise()
+        mat = self.material
+        out.rise, out.i0, out.inertia = float(mat.friction_rise), float(mat.inertial_number_scale), float(mat.rate_inertia)
+        return out
 
     # -- reading the state ----------------------------------------------------------------
 
