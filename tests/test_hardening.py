@@ -543,3 +543,13 @@ def test_a_slow_cpu_fit_is_announced_with_an_estimate_before_it_starts(tmp_path,
     code, _out, err = run_cli(["fit", str(big), "-o", str(tmp_path / "o"), "--size", "128", "--device", "cpu",
                                "--no-plan"], capsys)
     assert "warning:" not in err  # a quick fit says nothing
+
+
+def test_an_absurd_grain_or_friction_rise_is_refused(tmp_path, capsys, good_strokes_file, good_particles_file):
+    """The μ(I) material options are bounded like the others: one Error line, nothing written."""
+    refused(capsys, ["lift", str(good_strokes_file), "-o", str(tmp_path / "p.npz"), "--grain-diameter", "2"],
+            "grain_diameter")
+    assert not (tmp_path / "p.npz").exists()
+    refused(capsys, ["simulate", str(good_particles_file), "-o", str(tmp_path / "sim"), "--device", "cpu",
+                     "--friction-rise", "nan"], "friction_rise")
+    assert nothing_written(tmp_path / "sim")
