@@ -58,12 +58,14 @@ def inertial_sine(f: float, s_sum: float, p: float, sine: float, rate: InertialR
     δ = y·f/2 off c_a − c_b and must end on the surface of μ(I(δ)):
     f (1 − y) = s_sum · Δμ · B y / (1 + B y), B = inertia · f / (2 I₀ √p), whose root in (0, 1]
     is y = 2 / (q + √(q² + 4B)), q = 1 + B (A − 1), A = s_sum Δμ / f (the other form of the same
-    root for q < 0).  Returns sine + Δμ · B y / (1 + B y), at most ``MAX_SINE``.
+    root for q < 0; B and B·A are capped at ``MAX_RISE_ARGUMENT``, where μ(I) is saturated).
+    Returns sine + Δμ · B y / (1 + B y), at most ``MAX_SINE``.
     """
     if rate.rise <= 0.0:
         return sine
-    b = wp.min(rate.inertia * f / (2.0 * rate.i0 * wp.sqrt(wp.max(p, 1.0e-12))), MAX_RISE_ARGUMENT)
-    q = 1.0 + b * (s_sum * rate.rise / f - 1.0)
+    per_stress = rate.inertia / (2.0 * rate.i0 * wp.sqrt(wp.max(p, 1.0e-12)))  # B per Pa of f
+    b = wp.min(per_stress * f, MAX_RISE_ARGUMENT)
+    q = 1.0 + wp.min(per_stress * s_sum * rate.rise, MAX_RISE_ARGUMENT) - b  # 1 + B (A − 1), no division by f
     root = wp.sqrt(q * q + 4.0 * b)
     y = float(0.0)
     if q >= 0.0:

@@ -8,6 +8,7 @@ import warp as wp
 
 from sandwarp.kernels import plasticity
 from sandwarp.physics.material import PACKING_FRACTION, SandMaterial
+from sandwarp.physics.solver import inertial_rise
 
 MAT = SandMaterial()
 MU, LAM, SINE = MAT.mu, MAT.lam, MAT.mc_sine
@@ -256,8 +257,7 @@ def test_a_steady_simple_shear_flows_at_the_friction_of_its_inertial_number(devi
     pressure, target_i = 200.0, np.array([1e-3, 0.03, 0.3, 2.0])
     grains = mat.density / PACKING_FRACTION
     rates = target_i / (mat.grain_diameter * math.sqrt(grains / pressure))
-    rate = plasticity.InertialRise()
-    rate.rise, rate.i0, rate.inertia = mat.friction_rise, mat.inertial_number_scale, mat.rate_inertia
+    rate = inertial_rise(mat)
     ratio, mean = (wp.zeros(len(rates), dtype=float, device=device) for _ in range(2))
     wp.launch(_shear_steadily, dim=len(rates), device=device,
               inputs=[wp.array(rates.astype(np.float32), dtype=float, device=device), 1e-4, 1000, pressure, mat.mu,

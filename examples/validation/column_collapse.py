@@ -2,6 +2,7 @@
 
     python examples/validation/column_collapse.py [--fast] [--out DIR] [--refine 2] [--aspects 0.5,1,1.5,3]
                                                   [--phi 32] [--floor rough|glass] [--release R] [--cfl 0.4]
+                                                  [--friction-rise 0.26]
                                                   [--device cpu]
 
 Laboratory set-up (Lube, Huppert, Sparks & Freundt 2005, "Collapses of two-dimensional granular
@@ -35,11 +36,26 @@ dx = 2.5 mm; ``--refine 2`` halves dx at the same physical column).  Measured at
 where 99.9 % of the sand lies behind (a stray grain does not count), H∞ the highest point of the
 surface, and the deposit's flank slope (20–80 % of H∞), its angle of repose; and, to see the toe,
 the fronts where the deposit is still 1, 2 and 3 mm thick (``runout_at_thickness``, a few grains of
-sand: the model has no grain size, so its toe thins to what the grid can hold).
+sand: the continuum's toe thins to what the grid can hold).
 
-Measured (2-core CPU, glass base, φ = 32°), runout error against the law for a = 0.5, 1, 1.5, 3:
-−35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the size at the same dx, nearly
-the same problem: the model has no grain size, and only the small elastic strain ρgH/E differs);
+The sand's friction rises in fast flows (the μ(I) rheology, ``SandMaterial.friction_rise``; Jop,
+Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.5 mm).  With it (the
+default sand; 2-core CPU, glass base, φ = 32°) the runout errors for a = 0.5, 1, 1.5, 3 are −25,
+−21, −7, −13 % at 12 cells (the default), −12, −7, 0, −4 % at 24 and, at 48 (a = 1.5 only: 55,296
+particles, 31 min), +9 %; the final heights −4 to −9 % throughout.  On the rough base: −29, −30,
+−20, −22 % at 12 cells, RGH24 at 24.  The rise shortens the runouts by 5–22 points and halves
+their growth with each halving of dx (a = 1.5: −7, 0, +9 % at 12, 24 and 48 cells, against +6, +22,
++34 % without it): at 24 and 48 cells every glass-base figure is within the bound; at 12 cells
+a = 0.5 and 1 fall short of it, where the coarse grid damps the flow by the step (below).  At
+a = 1.5 the fronts where the deposit is 1, 2 and 3 mm thick are at −5, −12 and −24 % at 12 cells,
+−2, −14 and −22 % at 24, +1, −12 and −20 % at 48: the body of the deposit and its 2 mm front have
+converged.  ``--friction-rise 0`` runs the rate-independent sand of earlier versions, whose figures
+follow.
+
+Without the rise (``--friction-rise 0``; 2-core CPU, glass base, φ = 32°), the runout errors for
+a = 0.5, 1, 1.5, 3 are −35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the
+size at the same dx, nearly the same problem: this sand has no grain size, and only the small
+elastic strain ρgH/E differs);
 −17, −11, +6, −1 % at 12 (the default); +4, +7, +22, +15 % at 24; at 48 (a = 1.5 only: 55,296
 particles, 32 min on the CPU) +34 %. The final heights stay within 0 to −10 %. What keeps growing
 is a thin toe: at a = 1.5 the fronts where the deposit is 3 mm thick are at −20, −15 and −13 % at
@@ -59,14 +75,12 @@ base, only the toe differed.
 The base is not what depends on dx: a block of this sand sliding on the glass at 0.5 m/s stops after
 28.8, 29.0 and 29.4 mm at dx = 5, 2.5 and 1.25 mm (Coulomb, v²/2μg: 25.5 mm), and a sheet one to
 eight particles thick (1.25–10 mm at dx = 2.5 mm) after 25.7–29.0 mm, so the thin toe is not sliding
-on a too slippery floor: it is the flow that thins it.  Tried, not kept: a μ(I) rise of the
-friction (Jop, Forterre & Pouliquen 2006, Δμ = 0.26, I₀ = 0.279, grain 0.5 mm) gives the flow a
-length scale; it shortens the runouts (a = 0.5: −24 % at 12 cells and −9 % at 24; a = 1.5: −5 % and
-+3 %; a = 1 and 3 at 12: −20 % and −11 %; at 6 cells, dx = 5 mm on the same column, −33, −33, −24,
-−27 %) but they still grow with each halving of dx, by 8–15 % instead of 16–21 %.
+on a too slippery floor: it is the flow that thins it.  (A first trial of the μ(I) rise, on the
+old rough base, gave a = 0.5 −24 % at 12 cells and −9 % at 24, a = 1.5 −5 % and +3 %, and at 6
+cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
 
-The time step (a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is cfl·dx/(c + v), c the
-elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2 and −24.9 % at cfl 0.7,
+The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
+cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2 and −24.9 % at cfl 0.7,
 0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 % throughout. It follows the step in
 seconds, not the elastic CFL number: a skeleton ten times stiffer (E = 1 MPa, waves 3.2× faster)
 gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand gives at the same steps in

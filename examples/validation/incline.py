@@ -7,7 +7,9 @@ Phys. Fluids 11, 542; GDR MiDi 2004, Eur. Phys. J. E 14, 341; Forterre & Pouliqu
 Rev. Fluid Mech. 40, 1): a layer of thickness h on a rough plane at angle θ flows steadily only
 above θ_stop(h); for layers many grains thick tan θ_stop → μ_s, the static friction coefficient of
 the sand, whose angle is the angle of repose.  A continuum with the friction law τ = tan φ · p
-has no h_stop: its layers decelerate below θ = φ and accelerate above, whatever their depth.
+has no h_stop: its layers decelerate below θ = φ and accelerate above, whatever their depth.  Nor
+has the μ(I) rise of the friction in fast flows (``SandMaterial.friction_rise``; Jop, Forterre &
+Pouliquen 2006): a layer coming to rest has I → 0 and the friction tan φ.
 
 Simulation: a layer ``CELLS`` cells thick and 60 long (15 cm; ``--refine`` keeps the size) on
 a rough table (``ROUGH_FLOOR``), gravity tilted by θ (``SimConfig.incline``), both ends free; it
@@ -27,9 +29,10 @@ the step, not by the second.  The rough floor is now a Coulomb table exactly as 
 m/s² at cfl 0.4 and 0.1 (8 cells deep; 0.82 and 0.79 at 4 cells): the time step no longer matters.
 It gains more than the Coulomb block, likely (not measured here) because a layer whose normal
 stresses differ (σ_xx ≠ σ_zz) holds less than tan φ · σ_zz on its horizontal planes
-(``angle_of_repose.py`` has the formula).  θ_c is 23.3°, 30.3° and 39.4° for φ = 25°, 32° and
-40° at 8 cells deep (24.1°, 31.1° and 39.4° on the still nodes, which held the layer back by the
-step; at 16 cells deep, φ = 32°, 30.7° on them).  The layer must be long: one half as long (7.5 cm,
+(``angle_of_repose.py`` has the formula).  θ_c is 23.7°, 30.7° and 39.4° for φ = 25°, 32° and
+40° at 8 cells deep with the μ(I) rise (the default sand), 23.3°, 30.3° and 39.4° without it
+(24.1°, 31.1° and 39.4° on the still nodes, which held the layer back by the step; at 16 cells
+deep, φ = 32°, 30.7° on them).  The speeds above are without the rise.  The layer must be long: one half as long (7.5 cm,
 2 cm deep, what ``--refine 2`` ran before it kept the size) still speeds up at 26.4°, its middle
 stretched by the slumping of its free ends.
 """

@@ -29,6 +29,14 @@ MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
 SCATTER_THREADS = 256  # threads (particles) a thread block of ``p2g_blocks`` scatters together
 
 
+def inertial_rise(material: SandMaterial) -> plasticity.InertialRise:
+    """The material's μ(I) rise for ``mpm.g2p`` (``kernels.plasticity.InertialRise``, inertia d √ρ_s / μ)."""
+    out = plasticity.InertialRise()
+    out.rise, out.i0 = float(material.friction_rise), float(material.inertial_number_scale)
+    out.inertia = float(material.rate_inertia)
+    return out
+
+
 class SimulationError(SandwarpError):
     """The simulation became unstable (non-finite values)."""
 
@@ -268,8 +276,8 @@ class MPMSolver:
         commands.append(launch(mpm.g2p, self.capacity,
                                [self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.n_active_dev,
                                 self.dt, self.grid_mv, origin, float(dom.dx), float(mat.mu), float(mat.lam),
-                                float(mat.mc_sine), float(mat.tip_strain), self.inertial_rise, self.freeze, self.contact_center,
-                                self.contact_params, self.max_speed, self.bad]))
+                                float(mat.mc_sine), float(mat.tip_strain), inertial_rise(mat), self.freeze,
+                                self.contact_center, self.contact_params, self.max_speed, self.bad]))
         return commands
 
     def _sort_by_cell(self) -> None:
@@ -368,14 +376,6 @@ class MPMSolver:
         the sand's ``SandMaterial.friction_coefficient`` (a rough floor, ∞, is a table exactly as rough
         as the sand; see ``SimConfig.floor_friction``)."""
         return min(float(self.config.floor_friction), self.material.friction_coefficient)
-
-    @property
-    def inertial_rise(self) -> plasticity.InertialRise:
-        """The material's μ(I) rise for ``g2p`` (``kernels.plasticity.InertialRise``, inertia d √ρ_s / μ)."""
-        out = plasticity.InertialRise()
-        mat = self.material
-        out.rise, out.i0, out.inertia = float(mat.friction_rise), float(mat.inertial_number_scale), float(mat.rate_inertia)
-        return out
 
     # -- reading the state ----------------------------------------------------------------
 
