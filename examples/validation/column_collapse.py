@@ -43,14 +43,15 @@ Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.
 default sand; 2-core CPU, glass base, φ = 32°) the runout errors for a = 0.5, 1, 1.5, 3 are −25,
 −21, −7, −13 % at 12 cells (the default), −12, −7, 0, −4 % at 24 and, at 48 (a = 1.5 only: 55,296
 particles, 31 min), +9 %; the final heights −4 to −9 % throughout.  On the rough base: −29, −30,
-−20, −22 % at 12 cells, RGH24 at 24.  The rise shortens the runouts by 5–22 points and halves
-their growth with each halving of dx (a = 1.5: −7, 0, +9 % at 12, 24 and 48 cells, against +6, +22,
-+34 % without it): at 24 and 48 cells every glass-base figure is within the bound; at 12 cells
-a = 0.5 and 1 fall short of it, where the coarse grid damps the flow by the step (below).  At
-a = 1.5 the fronts where the deposit is 1, 2 and 3 mm thick are at −5, −12 and −24 % at 12 cells,
-−2, −14 and −22 % at 24, +1, −12 and −20 % at 48: the body of the deposit and its 2 mm front have
-converged.  ``--friction-rise 0`` runs the rate-independent sand of earlier versions, whose figures
-follow.
+−20, −22 % at 12 cells, −21, −20, −10, −11 % at 24 (heights −5 to −9 %).  The rise shortens the
+runouts by 5–22 points and halves their growth with each halving of dx (a = 1.5: −7, 0, +9 % at 12,
+24 and 48 cells, against +6, +22, +34 % without it): at 24 and 48 cells every glass-base figure is
+within the bound; at 12 cells a = 0.5 and 1 fall short of it, where the coarse grid damps the flow
+by the step (below; with the rise too, a = 1.5 at 12 cells runs out −7 % at cfl 0.4 and −24 % at
+0.1), and so does the rough base at 12 cells and for a = 0.5 at 24.  At a = 1.5 the fronts where the
+deposit is 1, 2 and 3 mm thick are at −5, −12 and −24 % at 12 cells, −2, −14 and −22 % at 24, +1,
+−12 and −20 % at 48: the body of the deposit and its 2 mm front have converged.
+``--friction-rise 0`` runs the rate-independent sand of earlier versions, whose figures follow.
 
 Without the rise (``--friction-rise 0``; 2-core CPU, glass base, φ = 32°), the runout errors for
 a = 0.5, 1, 1.5, 3 are −35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the
@@ -80,9 +81,9 @@ old rough base, gave a = 0.5 −24 % at 12 cells and −9 % at 24, a = 1.5 −5 
 cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
 
 The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
-cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2 and −24.9 % at cfl 0.7,
-0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 % throughout. It follows the step in
-seconds, not the elastic CFL number: a skeleton ten times stiffer (E = 1 MPa, waves 3.2× faster)
+cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2
+and −24.9 % at cfl 0.7, 0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 %
+throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times stiffer (E = 1 MPa, waves 3.2× faster)
 gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand gives at the same steps in
 seconds. It is the collapse, not the settling behind the gate (settled at cfl 0.1 and collapsed at
 0.4: +2.5 %; the other way round: −14.6 %). A block sliding on the glass is not the cause (the block
