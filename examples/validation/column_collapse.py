@@ -83,8 +83,8 @@ cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
 The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
 cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2
 and −24.9 % at cfl 0.7, 0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 %
-throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times stiffer (E = 1 MPa, waves 3.2× faster)
-gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand gives at the same steps in
+throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times
+stiffer (E = 1 MPa, waves 3.2× faster) gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand gives at the same steps in
 seconds. It is the collapse, not the settling behind the gate (settled at cfl 0.1 and collapsed at
 0.4: +2.5 %; the other way round: −14.6 %). A block sliding on the glass is not the cause (the block
 above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow on it is partly: on the rough base the
