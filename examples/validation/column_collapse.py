@@ -83,52 +83,50 @@ cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
 The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
 cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2
 and −24.9 % at cfl 0.7, 0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 %
-throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times
-stiffer (E = 1 MPa, waves 3.2× faster) gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default sand gives at the same steps in
-seconds. It is the collapse, not the settling behind the gate (settled at cfl 0.1 and collapsed at
-0.4: +2.5 %; the other way round: −14.6 %). A block sliding on the glass is not the cause (the block
-above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow on it is partly: on the rough base the
-runout is −9 % at cfl 0.4 and −27 % at 0.1 (−16 and −27 % on the still nodes of the old rough base),
-a spread of 18 points against the glass's 21; at 6 cells on a floor of friction 0.3 it is +18 and
-−18 %, and even on a frictionless floor the front at 0.1 s has reached 1.41 L0 at cfl 0.4 and
-1.20 L0 at 0.1, so the loss is in the flowing sand, and the floor's friction turns it into runout.
-A guess:
-grid-scale velocity noise that the one-sided conditions (the floor's friction, which acts on
-downward node velocity only, and the yield surface) rectify at every step, so it damps by the step.
-Against it: with 3³ particles a cell (``common.PPC`` 3; less noise) the spread is still 18 points
-(+3.9 % at cfl 0.4, −13.9 % at 0.1), and 4³ give +4.4 % at cfl 0.4. A FLIP share of 0.95 in the
-particle velocity update (less damping by the grid transfers), tried and not kept, gives +9.8 and
-−8.8 % at cfl 0.4 and 0.1: the spread narrows only from 21 to 19 points (a share of 0.99 throws the
-sand about: +95 % at cfl 0.4).  Also ruled out, each at cfl 0.4 and 0.1: a second-order elastic
-update F ← (I + h C + h²C²/2) F, against the first-order (I + h C) F whose spurious dilation grows
-with the step (+6.1 and −15.2 %), and no volume correction (+6.7 and −13.7 %). At 24 cells the step
-matters little: +23.9 % at cfl 0.8, the step in seconds of the default 12-cell run, against +22 % at
-cfl 0.4. So at the same step the runout grows from +6 % at 12 cells to +24 % at 24, and the 12-cell
-figures sit near the law partly through a damping of the coarse grid that grows with the number of
-steps.  Two parts of that damping are found, one is not.  (1) The grid transfer: a round trip
-grid → particles → grid of APIC with quadratic B-splines (2 particles a cell, 1-D) keeps a sine wave
-of wavelength 4, 6, 8, 12, 16 and 32 cells with 18, 5, 1.7, 0.9, 0.1 and 0.007 % of its energy lost
-at every step, so every flow feature a few cells across is damped by the step; an elastic shear
-wave 8 cells long (plasticity off) decays faster at cfl 0.1 than at 0.4.  On a frictionless floor
-the fast a = 1.5 front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1, and with a FLIP
-share of 0.95 it is 1.67 and 1.71 L0: the step no longer matters there.  (2) The old rough base,
-whose still nodes took momentum out every step (capped now; see above).  (3) Not found: on the
-glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4 and −29 % at
-0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a second loss
-grows with the number of steps, although the floor's normal and friction impulses per second are
-the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau, Métivet,
-Rousseau, Daviet & Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients in
-granular collapses", J. Fluid Mech.) reproduce their experimental collapses (over inclined erodible
-beds) with a constant-friction continuum provided the friction is set to the avalanche (starting)
-angle, not to the stop angle as generally done (our φ, ``SandMaterial.friction_angle``, is the stop
-angle), and discuss a hysteretic friction.  Tried, not kept: sand that did not yield in the step
-before held to the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they are
-(a = 0.5 −17 %, a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported yields
-whatever its static strength, and the sand then flows at φ (on the deposits' slope it did not help
-either: ``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5) it is
-−11.1 % at 12 cells and +6.1 % at 24 (cfl 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at 12
-cells: −29.7 % against −17 %.
-"""
+throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times stiffer
+(E = 1 MPa, waves 3.2× faster) gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default
+sand gives at the same steps in seconds. It is the collapse, not the settling behind the gate
+(settled at cfl 0.1 and collapsed at 0.4: +2.5 %; the other way round: −14.6 %). A block sliding on
+the glass is not the cause (the block above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow
+on it is partly: on the rough base the runout is −9 % at cfl 0.4 and −27 % at 0.1 (−16 and −27 % on
+the still nodes of the old rough base), a spread of 18 points against the glass's 21; at 6 cells on
+a floor of friction 0.3 it is +18 and −18 %, and even on a frictionless floor the front at 0.1 s has
+reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1, so the loss is in the flowing sand, and the floor's
+friction turns it into runout. A guess: grid-scale velocity noise that the one-sided conditions (the
+floor's friction, which acts on downward node velocity only, and the yield surface) rectify at every
+step, so it damps by the step. Against it: with 3³ particles a cell (``common.PPC`` 3; less noise)
+the spread is still 18 points (+3.9 % at cfl 0.4, −13.9 % at 0.1), and 4³ give +4.4 % at cfl 0.4. A
+FLIP share of 0.95 in the particle velocity update (less damping by the grid transfers), tried and
+not kept, gives +9.8 and −8.8 % at cfl 0.4 and 0.1: the spread narrows only from 21 to 19 points (a
+share of 0.99 throws the sand about: +95 % at cfl 0.4).  Also ruled out, each at cfl 0.4 and 0.1: a
+second-order elastic update F ← (I + h C + h²C²/2) F, against the first-order (I + h C) F whose
+spurious dilation grows with the step (+6.1 and −15.2 %), and no volume correction (+6.7 and −13.7
+%). At 24 cells the step matters little: +23.9 % at cfl 0.8, the step in seconds of the default
+12-cell run, against +22 % at cfl 0.4. So at the same step the runout grows from +6 % at 12 cells to
++24 % at 24, and the 12-cell figures sit near the law partly through a damping of the coarse grid
+that grows with the number of steps.  Two parts of that damping are found, one is not.  (1) The grid
+transfer: a round trip grid → particles → grid of APIC with quadratic B-splines (2 particles a cell,
+1-D) keeps a sine wave of wavelength 4, 6, 8, 12, 16 and 32 cells with 18, 5, 1.7, 0.9, 0.1 and
+0.007 % of its energy lost at every step, so every flow feature a few cells across is damped by the
+step; an elastic shear wave 8 cells long (plasticity off) decays faster at cfl 0.1 than at 0.4.  On
+a frictionless floor the fast a = 1.5 front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at
+0.1, and with a FLIP share of 0.95 it is 1.67 and 1.71 L0: the step no longer matters there.  (2)
+The old rough base, whose still nodes took momentum out every step (capped now; see above).  (3) Not
+found: on the glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4
+and −29 % at 0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a
+second loss grows with the number of steps, although the floor's normal and friction impulses per
+second are the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau,
+Métivet, Rousseau, Daviet & Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients
+in granular collapses", J. Fluid Mech.) reproduce their experimental collapses (over inclined
+erodible beds) with a constant-friction continuum provided the friction is set to the avalanche
+(starting) angle, not to the stop angle as generally done (our φ, ``SandMaterial.friction_angle``,
+is the stop angle), and discuss a hysteretic friction.  Tried, not kept: sand that did not yield in
+the step before held to the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they
+are (a = 0.5 −17 %, a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported
+yields whatever its static strength, and the sand then flows at φ (on the deposits' slope it did not
+help either: ``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5)
+it is −11.1 % at 12 cells and +6.1 % at 24 (cfl 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at
+12 cells: −29.7 % against −17 %. """
 
 from __future__ import annotations
 
