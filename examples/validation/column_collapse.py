@@ -115,7 +115,11 @@ The old rough base, whose still nodes took momentum out every step (capped now; 
 found: on the glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4
 and −29 % at 0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a
 second loss grows with the number of steps, although the floor's normal and friction impulses per
-second are the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Rousseau,
+second are the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Nor is it a
+volume drift of ``wp.svd3``'s float32 round trip (its singular values come out 1–2·10⁻⁷ low a call,
+so sand sheared at a fixed volume gains pressure by the step, +20 % in 1000 steps of 10⁻⁴ strain):
+with the trial strain's trace set to log det F and F rescaled to it, the a = 1.5 runout (with the
+μ(I) rise) is −7 % at cfl 0.4 and −24 % at 0.1, exactly as without.  Rousseau,
 Métivet, Rousseau, Daviet & Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients
 in granular collapses", J. Fluid Mech.) reproduce their experimental collapses (over inclined
 erodible beds) with a constant-friction continuum provided the friction is set to the avalanche
