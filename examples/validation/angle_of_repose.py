@@ -26,6 +26,17 @@ deposits of the laws).  Hollow cylinder: the same slow release in the method's o
 (``hollow_cylinder``), a round column in a smooth cylinder lifted off it, its heap fitted as the
 poured pile's.
 
+The default sand's friction rises in fast flows (the μ(I) rheology, ``SandMaterial.friction_rise``;
+``column_collapse.py``).  With it (2-core CPU, default resolution) the poured piles stand at 23.6°,
+31.9° and 42.5° for φ = 25°, 32° and 40° (38.2° for φ = 40° at 16 cells high, 48,736 particles, 24
+min), the collapsed columns at 21.0°, 25.5° and 31.4° with the gate lifted at once and at 23.6°,
+28.1° and 32.5° released slowly, the hollow cylinders at 25.2°, 29.0° and 31.8°, and a 60° face
+failing on the rough base at 30.0° for φ = 32° (``tests/test_validation.py``).  The rise brings the
+φ = 40° pile 1.3° nearer φ and leaves every draining deposit within 0.8° of the rate-independent
+sand's: what holds them low is the stress along the flank (below), not how fast it drains.  Nor is
+it a soft skeleton: ten times stiffer (E = 1 MPa) the slowly released φ = 40° column stands at 32.9°
+(32.5°).  The rest of this docstring is without the rise.
+
 The rough base (``ROUGH_FLOOR``) is a Coulomb table as rough as the sand: the solver caps its
 friction at tan φ.  It used to hold its grid nodes still, which every step deleted the momentum that
 the grid transfer carried onto them, a drag by the step (``incline.py``).  On the capped base

@@ -130,7 +130,8 @@ are (a = 0.5 −17 %, a = 1.5 +6 % at 12 cells, glass): the face that the gate l
 yields whatever its static strength, and the sand then flows at φ (on the deposits' slope it did not
 help either: ``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5)
 it is −11.1 % at 12 cells and +6.1 % at 24 (cfl 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at
-12 cells: −29.7 % against −17 %. """
+12 cells: −29.7 % against −17 %.
+"""
 
 from __future__ import annotations
 

@@ -19,22 +19,22 @@ shrinking, it stops.  Bisection on θ gives the critical slope θ_c; the law say
 the compression-cone match of Klar et al. 2016 the same layer runs on up to θ_c ≈ atan(√3·2 sin φ /
 (3 − sin φ)), 36.5° for φ = 32°.)
 
-The rough base and the time step (2-core CPU, φ = 32°): the rough table used to hold its grid
-nodes still, and the flowing layer then lost momentum at every step: at 36° its speed grew by 0.71,
-0.62, 0.51 and 0.35 m/s² at cfl 0.4, 0.2, 0.1 and 0.05 (8 cells deep; 0.36 and −0.07 at 4 cells,
-cfl 0.4 and 0.1), where the Coulomb continuum gains g(sin θ − tan φ cos θ) = 0.81.  A still node
-deletes, every step, the momentum the grid transfer carries onto it from the sand above: a drag by
-the step, not by the second.  The rough floor is now a Coulomb table exactly as rough as the sand
+The rough base and the time step (2-core CPU, φ = 32°): the rough table used to hold its grid nodes
+still, and the flowing layer then lost momentum at every step: at 36° its speed grew by 0.71, 0.62,
+0.51 and 0.35 m/s² at cfl 0.4, 0.2, 0.1 and 0.05 (8 cells deep; 0.36 and −0.07 at 4 cells, cfl 0.4
+and 0.1), where the Coulomb continuum gains g(sin θ − tan φ cos θ) = 0.81.  A still node deletes,
+every step, the momentum the grid transfer carries onto it from the sand above: a drag by the step,
+not by the second.  The rough floor is now a Coulomb table exactly as rough as the sand
 (``SimConfig.floor_friction``, capped at tan φ by the solver), and the layer gains 0.98 and 0.95
 m/s² at cfl 0.4 and 0.1 (8 cells deep; 0.82 and 0.79 at 4 cells): the time step no longer matters.
 It gains more than the Coulomb block, likely (not measured here) because a layer whose normal
 stresses differ (σ_xx ≠ σ_zz) holds less than tan φ · σ_zz on its horizontal planes
-(``angle_of_repose.py`` has the formula).  θ_c is 23.7°, 30.7° and 39.4° for φ = 25°, 32° and
-40° at 8 cells deep with the μ(I) rise (the default sand), 23.3°, 30.3° and 39.4° without it
-(24.1°, 31.1° and 39.4° on the still nodes, which held the layer back by the step; at 16 cells
-deep, φ = 32°, 30.7° on them).  The speeds above are without the rise.  The layer must be long: one half as long (7.5 cm,
-2 cm deep, what ``--refine 2`` ran before it kept the size) still speeds up at 26.4°, its middle
-stretched by the slumping of its free ends.
+(``angle_of_repose.py`` has the formula).  θ_c is 23.7°, 30.7° and 39.4° for φ = 25°, 32° and 40° at
+8 cells deep with the μ(I) rise (the default sand), 23.3°, 30.3° and 39.4° without it (24.1°, 31.1°
+and 39.4° on the still nodes, which held the layer back by the step; at 16 cells deep, φ = 32°,
+30.7° on them).  The speeds above are without the rise.  The layer must be long: one half as long
+(7.5 cm, 2 cm deep, what ``--refine 2`` ran before it kept the size) still speeds up at 26.4°, its
+middle stretched by the slumping of its free ends.
 """
 
 from __future__ import annotations

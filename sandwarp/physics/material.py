@@ -71,7 +71,8 @@ class SandMaterial:
             raise SandwarpError(f"material: grain_diameter must be in (0, {MAX_GRAIN_DIAMETER}] m, "
                                 f"got {self.grain_diameter}")
         if not 0.0 <= self.friction_rise <= MAX_FRICTION_RISE:
-            raise SandwarpError(f"material: friction_rise must be in [0, {MAX_FRICTION_RISE}], got {self.friction_rise}")
+            raise SandwarpError(f"material: friction_rise must be in [0, {MAX_FRICTION_RISE}], "
+                                f"got {self.friction_rise}")
         if not 0.0 < self.inertial_number_scale <= MAX_INERTIAL_NUMBER_SCALE:
             raise SandwarpError(f"material: inertial_number_scale must be in (0, {MAX_INERTIAL_NUMBER_SCALE}], "
                                 f"got {self.inertial_number_scale}")
