@@ -35,7 +35,10 @@ failing on the rough base at 30.0° for φ = 32° (``tests/test_validation.py``)
 φ = 40° pile 1.3° nearer φ and leaves every draining deposit within 0.8° of the rate-independent
 sand's: what holds them low is the stress along the flank (below), not how fast it drains.  Nor is
 it a soft skeleton: ten times stiffer (E = 1 MPa) the slowly released φ = 40° column stands at 32.9°
-(32.5°).  The rest of this docstring is without the rise.
+(32.5°); nor the volume correction: without it that column stands at 33.3° and the φ = 32° dam break
+at 25.6° (25.5°).  Nor the grid: at 24 cells across, the φ = 32° column stands at 25.4° lifted at
+once and 27.6° released slowly (25.5° and 28.1° at 12); at the ``--fast`` size (4 cells) the φ = 32°
+pile stands at 33.1°.  The rest of this docstring is without the rise.
 
 The rough base (``ROUGH_FLOOR``) is a Coulomb table as rough as the sand: the solver caps its
 friction at tan φ.  It used to hold its grid nodes still, which every step deleted the momentum that
