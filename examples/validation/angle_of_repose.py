@@ -32,7 +32,7 @@ The default sand's friction rises in fast flows (the μ(I) rheology, ``SandMater
 min), the collapsed columns at 21.0°, 25.5° and 31.4° with the gate lifted at once and at 23.6°,
 28.1° and 32.5° released slowly, the hollow cylinders at 25.2°, 29.0° and 31.8°, and a 60° face
 failing on the rough base at 30.0° for φ = 32° (``tests/test_validation.py``).  The rise brings the
-φ = 40° pile 1.3° nearer φ and leaves every draining deposit within 0.8° of the rate-independent
+φ = 40° pile 1.3° nearer φ and leaves every draining deposit within 0.9° of the rate-independent
 sand's: what holds them low is the stress along the flank (below), not how fast it drains.  Nor is
 it a soft skeleton: ten times stiffer (E = 1 MPa) the slowly released φ = 40° column stands at 32.9°
 (32.5°); nor the volume correction: without it that column stands at 33.3° and the φ = 32° dam break
