@@ -142,7 +142,7 @@ import numpy as np
 
 import common
 from sandwarp.physics.config import ROUGH_FLOOR, SimConfig
-from sandwarp.physics.material import SandMaterial
+from sandwarp.physics.material import MAX_FRICTION_RISE, SandMaterial
 from sandwarp.physics.solver import MPMSolver
 
 DX = 0.0025  # m, default cell
@@ -283,14 +283,15 @@ def main(argv=None) -> int:
     ap.add_argument("--cfl", type=float, default=SimConfig.cfl,
                     help=f"CFL number of the time step, in (0, 1] (default {SimConfig.cfl:g})")
     ap.add_argument("--friction-rise", type=float, default=SandMaterial.friction_rise,
-                    help=f"the sand's μ(I) rise Δμ, in [0, 2] (default {SandMaterial.friction_rise:g}; 0: rate-independent)")
+                    help=f"the sand's μ(I) rise Δμ, in [0, {MAX_FRICTION_RISE:g}] "
+                         f"(default {SandMaterial.friction_rise:g}; 0: rate-independent)")
     args = ap.parse_args(argv)
     if args.release is not None and not 0.0 < args.release <= 10.0:
         ap.error("--release must be in (0, 10]")
     if not 0.0 < args.cfl <= 1.0:
         ap.error("--cfl must be in (0, 1]")
-    if not 0.0 <= args.friction_rise <= 2.0:
-        ap.error("--friction-rise must be in [0, 2]")
+    if not 0.0 <= args.friction_rise <= MAX_FRICTION_RISE:
+        ap.error(f"--friction-rise must be in [0, {MAX_FRICTION_RISE:g}]")
     aspects = [float(v) for v in args.aspects.split(",")] if args.aspects else ([1.0, 3.0] if args.fast else list(ASPECTS))
     cells = (args.cells or (FAST_CELLS if args.fast else CELLS)) * args.refine
     dx = DX / args.refine
