@@ -84,7 +84,7 @@ def lift(strokes_path, out_path, budget, seed, canvas_width, thickness, **materi
 @click.option("--fps", type=click.FloatRange(0, MAX_FPS, min_open=True), default=30.0, show_default=True,
               help=f"Frames per simulated second (at most {MAX_FRAMES:,} frames a run).")
 @click.option("--cfl", type=click.FloatRange(0, 1, min_open=True), default=None,
-              help="CFL number of the time step (default 0.4).")
+              help=f"CFL number of the time step (default {SimConfig.cfl:g}).")
 @_material_options
 def simulate(particles_path, out_dir, edits_path, seconds, device, fps, cfl, **material):
     """Settle PARTICLES under gravity and apply the timed edits; write SIM_DIR.

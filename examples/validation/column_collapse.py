@@ -1,7 +1,7 @@
 """Granular column collapse in a channel: normalised runout and final height against the laboratory laws.
 
     python examples/validation/column_collapse.py [--fast] [--out DIR] [--refine 2] [--aspects 0.5,1,1.5,3]
-                                                  [--phi 32] [--floor rough|glass] [--release R] [--cfl 0.4]
+                                                  [--phi 32] [--floor rough|glass] [--release R] [--cfl 0.8]
                                                   [--friction-rise 0.26]
                                                   [--device cpu]
 
@@ -38,10 +38,19 @@ surface, and the deposit's flank slope (20–80 % of H∞), its angle of repose;
 the fronts where the deposit is still 1, 2 and 3 mm thick (``runout_at_thickness``, a few grains of
 sand: the continuum's toe thins to what the grid can hold).
 
+At the default step (``SimConfig.cfl`` 0.8; the default sand, with the μ(I) rise below; 2-core CPU,
+glass base, φ = 32°) the runout errors for a = 0.5, 1, 1.5, 3 are −20, −14, −4, −11 % at 12 cells
+(the default) and −8, −5, +3, −4 % at 24, every one within the bound; the final heights −4 to −10 %.
+At a = 1.5 the fronts where the deposit is 1, 2 and 3 mm thick are at −3, −12, −21 % at 12 cells and
+−4, −12, −20 % at 24.  On the rough base: −25, −25, −16, −20 % at 12 cells.  The figures that follow
+were measured at cfl 0.4, the default before: the APIC transfer damps the flow a little at every
+step (see the time step, below), and half as many steps damp it half as much (12 cells: −25, −21,
+−7, −13 % at cfl 0.4).
+
 The sand's friction rises in fast flows (the μ(I) rheology, ``SandMaterial.friction_rise``; Jop,
 Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.5 mm).  With it (the
-default sand; 2-core CPU, glass base, φ = 32°) the runout errors for a = 0.5, 1, 1.5, 3 are −25,
-−21, −7, −13 % at 12 cells (the default), −12, −7, 0, −4 % at 24 and, at 48 (a = 1.5 only: 55,296
+default sand; 2-core CPU, glass base, φ = 32°, cfl 0.4) the runout errors for a = 0.5, 1, 1.5, 3 are −25,
+−21, −7, −13 % at 12 cells, −12, −7, 0, −4 % at 24 and, at 48 (a = 1.5 only: 55,296
 particles, 31 min), +9 %; the final heights −4 to −9 % throughout.  On the rough base: −29, −30,
 −20, −22 % at 12 cells, −21, −20, −10, −11 % at 24 (heights −5 to −9 %).  The rise shortens the
 runouts by 5–22 points and halves their growth with each halving of dx (a = 1.5: −7, 0, +9 % at 12,
@@ -57,7 +66,7 @@ Without the rise (``--friction-rise 0``; 2-core CPU, glass base, φ = 32°), the
 a = 0.5, 1, 1.5, 3 are −35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the
 size at the same dx, nearly the same problem: this sand has no grain size, and only the small
 elastic strain ρgH/E differs);
-−17, −11, +6, −1 % at 12 (the default); +4, +7, +22, +15 % at 24; at 48 (a = 1.5 only: 55,296
+−17, −11, +6, −1 % at 12; +4, +7, +22, +15 % at 24; at 48 (a = 1.5 only: 55,296
 particles, 32 min on the CPU) +34 %. The final heights stay within 0 to −10 %. What keeps growing
 is a thin toe: at a = 1.5 the fronts where the deposit is 3 mm thick are at −20, −15 and −13 % at
 12, 24 and 48 cells, 2 mm thick at −13, −5 and −1 %, 1 mm thick at +8, +13 and +18 % (the 99.9 %
@@ -82,7 +91,7 @@ cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
 
 The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
 cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2
-and −24.9 % at cfl 0.7, 0.4 (the default), 0.2, 0.1 and 0.05, the final height −7 to −9 %
+and −24.9 % at cfl 0.7, 0.4 (the default then), 0.2, 0.1 and 0.05, the final height −7 to −9 %
 throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times stiffer
 (E = 1 MPa, waves 3.2× faster) gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default
 sand gives at the same steps in seconds. It is the collapse, not the settling behind the gate

@@ -29,8 +29,9 @@ not by the second.  The rough floor is now a Coulomb table exactly as rough as t
 m/s² at cfl 0.4 and 0.1 (8 cells deep; 0.82 and 0.79 at 4 cells): the time step no longer matters.
 It gains more than the Coulomb block, likely (not measured here) because a layer whose normal
 stresses differ (σ_xx ≠ σ_zz) holds less than tan φ · σ_zz on its horizontal planes
-(``angle_of_repose.py`` has the formula).  θ_c is 23.7°, 30.7° and 39.4° for φ = 25°, 32° and 40° at
-8 cells deep with the μ(I) rise (the default sand), 23.3°, 30.3° and 39.4° without it (24.1°, 31.1°
+(``angle_of_repose.py`` has the formula).  θ_c is 23.3°, 30.7° and 39.1° for φ = 25°, 32° and 40° at
+8 cells deep at the default step (cfl 0.8) with the μ(I) rise (the default sand); at cfl 0.4, 23.7°,
+30.7° and 39.4° with the rise, 23.3°, 30.3° and 39.4° without it (24.1°, 31.1°
 and 39.4° on the still nodes, which held the layer back by the step; at 16 cells deep, φ = 32°,
 30.7° on them).  The speeds above are without the rise.  The layer must be long: one half as long
 (7.5 cm, 2 cm deep, what ``--refine 2`` ran before it kept the size) still speeds up at 26.4°, its

@@ -16,7 +16,14 @@ class SimConfig:
 
     Attributes:
         cfl: CFL number; each step dt = cfl · dx / (c + v_max), c the P-wave speed of the
-            material and v_max the largest particle speed of the previous step.
+            material and v_max the largest particle speed of the previous step.  The APIC transfer
+            damps every flow feature a few cells across a little at each step, so fewer, longer
+            steps keep more of a flow's motion: a column collapse 12 cells across on the glass
+            (``examples/validation/column_collapse.py``, a = 0.5) runs out 25 % short of Lube et
+            al.'s law at cfl 0.4 and 20 % at 0.8, and costs half as much.  The default 0.8 keeps
+            to the elastic step's stability: a cohesive (elastic) block dropped on the table stays
+            stable up to cfl 1.0 for ν ≤ 0.3 (the default sand), 0.95 for ν = 0.45 and 0.85 for
+            ν = 0.49 (2-core CPU, 2026).
         dt_min: smallest allowed step, s (a step below it is taken at dt_min; if that is unstable
             the NaN check stops the run).
         dt_max: largest allowed step, s.
@@ -57,7 +64,7 @@ class SimConfig:
             RSS on the CPU, 1.6M particles, 2026 (on the CPU it includes ``particle_bytes``).
     """
 
-    cfl: float = 0.4
+    cfl: float = 0.8
     dt_min: float = 1.0e-7
     dt_max: float = 2.0e-3
     gravity: float = 9.81
