@@ -220,12 +220,13 @@ def grid_update(
     contact_center: wp.array(dtype=wp.vec3),
     contact_velocity: wp.array(dtype=wp.vec3),
     contact_params: wp.array(dtype=ContactParams),
+    grip_time: float,
     gate: wp.array(dtype=GateParams),
 ):
     """Per node: momentum → velocity (m/s, written back into ``grid_mv``), gravity, contacts, boundaries.
 
-    Smear contacts act first (``sand_tools.smear_velocity``), then the gate (``gate[0]``,
-    ``sand_tools.gate_velocity``).  The boundaries sit on node planes,
+    Smear contacts act first (``sand_tools.smear_velocity``, gripping the sand in ``grip_time`` s),
+    then the gate (``gate[0]``, ``sand_tools.gate_velocity``).  The boundaries sit on node planes,
     so the sand (whose particles fill their cells to the cell faces) touches them exactly:
     floor, the nodes with index k ≤ ``floor_k`` (z ≤ 0): downward velocity removed, tangential
     velocity reduced by ``floor_friction``·|removed| (Coulomb, finite: ``MPMSolver.floor_friction``);
@@ -240,7 +241,7 @@ def grid_update(
     h = dt[0]
     vel = grid_mv[i, j, k] / m + h * gravity
     pos = origin + dx * wp.vec3(float(i), float(j), float(k))
-    vel = smear_velocity(vel, pos, contact_center, contact_velocity, contact_params)
+    vel = smear_velocity(vel, pos, h, grip_time, contact_center, contact_velocity, contact_params)
     vel = gate_velocity(vel, pos, dx, gate[0])
     nx = grid_m.shape[0]
     ny = grid_m.shape[1]

@@ -89,16 +89,18 @@ def smear_pressure(r: float, radius: float) -> float:
 
 
 @wp.func
-def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp.vec3),
-                   contact_velocity: wp.array(dtype=wp.vec3),
+def smear_velocity(vel: wp.vec3, pos: wp.vec3, h: float, grip_time: float,
+                   contact_center: wp.array(dtype=wp.vec3), contact_velocity: wp.array(dtype=wp.vec3),
                    contact_params: wp.array(dtype=ContactParams)) -> wp.vec3:
-    """Grid-node velocity (m/s) after the smear contacts act on a node at ``pos`` (m).
+    """Grid-node velocity (m/s) after the smear contacts act for a step of ``h`` s on a node at ``pos``.
 
     A contact acts on nodes closer than its radius horizontally and below its ``top`` height.
-    With w = clamp(strength · p(r), 0, 1) the node velocity is blended toward the push velocity
-    v_c + |v_c|·r̂ (the contact's own velocity plus its speed along the outward horizontal
-    direction r̂): sand under the finger is carried along and thrown to its sides, which leaves a
-    trough along the path with the sand heaped beside it.
+    With the push weight w = clamp(strength · p(r), 0, 1) the node velocity relaxes toward the
+    push velocity v_c + |v_c|·r̂ (the contact's own velocity plus its speed along the outward
+    horizontal direction r̂) at the rate −ln(1 − w)/``grip_time`` (s): blended by
+    1 − (1 − w)^(h/grip_time) this step, so the finger grips the sand alike at any step (w = 1:
+    the node moves with the finger).  Sand under the finger is carried along and thrown to its
+    sides, which leaves a trough along the path with the sand heaped beside it.
     """
     out = vel
     for c in range(MAX_CONTACTS):
@@ -107,7 +109,8 @@ def smear_velocity(vel: wp.vec3, pos: wp.vec3, contact_center: wp.array(dtype=wp
             d = pos - contact_center[c]
             r = wp.sqrt(d[0] * d[0] + d[1] * d[1])
             if r < prm.radius:
-                w = wp.clamp(prm.strength * smear_pressure(r, prm.radius), 0.0, 1.0)
+                w = 1.0 - wp.pow(1.0 - wp.clamp(prm.strength * smear_pressure(r, prm.radius), 0.0, 1.0),
+                                 h / grip_time)
                 vc = contact_velocity[c]
                 push = vc
                 if r > 0.0:

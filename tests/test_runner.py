@@ -97,11 +97,11 @@ def test_a_paused_run_goes_on_to_the_same_sand():
     paused = runner_for(sand, edits(sand))
     calls = {"batches": 0, "pauses": 0}
 
-    def every_third_batch():
+    def every_other_batch():
         calls["batches"] += 1
-        return calls["batches"] % 3 == 0
+        return calls["batches"] % 2 == 0
 
-    while not paused.run_to(0.03, should_pause=every_third_batch, progress=lambda clock: None):
+    while not paused.run_to(0.03, should_pause=every_other_batch, progress=lambda clock: None):
         calls["pauses"] += 1
     assert calls["pauses"] > 10
     same_sand(straight.solver, paused.solver)

@@ -28,9 +28,9 @@ poured pile's.
 
 At the default step (``SimConfig.cfl`` 0.8; 2-core CPU, default resolution, the default sand with
 the μ(I) rise below) the poured piles stand at 24.1°, 31.5° and 40.9° for φ = 25°, 32° and 40°
-(PILE16 for φ = 40° at 16 cells high), the collapsed columns at 20.5°, 25.8° and 30.4° with the gate
-lifted at once and at 23.0°, 28.2° and 32.6° released slowly, the hollow cylinders at 25.2°, 28.8°
-and 32.6°, and the 60° face at 28.4° (``tests/test_validation.py``).  The figures that follow were
+(38.8° for φ = 40° at 16 cells high, 48,736 particles, 12 min), the collapsed columns at 20.5°,
+25.8° and 30.4° with the gate lifted at once and at 23.0°, 28.2° and 32.6° released slowly, the
+hollow cylinders at 25.2°, 28.8° and 32.6°, and the 60° face at 28.4° (``tests/test_validation.py``).  The figures that follow were
 measured at cfl 0.4, the default before, whose transfers damp the sand twice as often: the slowly
 released deposits stand within 0.8° of them, the dam breaks −0.5°, +0.3° and −1.0° from them, the
 failing face 1.6° lower, and the φ = 40° pile 1.6° lower, now within the bound.

@@ -19,10 +19,13 @@ against 2R + h/tan φ (the width if the walls slumped from the finger's rim to t
 the heap height (h_max/h), the slope of the trough walls, and the sand kept in the canvas.
 
 Measured (2-core CPU, default sand and step, cfl 0.8): for R = 2, 3, 4 cells and d/h = 0.5, 1, 2 the
-trough depths are 0.85, 0.92, 0.96 / 0.94, 1.00, 1.00 / 1.00, 1.00, 1.00, the heaps 1.08–1.21 h and
+trough depths are 0.85, 0.92, 0.98 / 0.98, 1.00, 1.00 / 1.00, 1.00, 1.00, the heaps 1.12–1.21 h and
 the sand kept 1.0000 in every case.  At cfl 0.4, whose transfers damp the sand twice as often, the
 R = 2 troughs were 0.90, 0.98, 1.00 deep with heaps of 1.10–1.17 h: the less damped sand runs back
-into the narrowest troughs a little more.
+into the narrowest troughs a little more.  The finger grips the sand at a rate, the blend it took
+in one step at cfl 0.4 (``solver.SMEAR_GRIP_CFL``); a blend by the step gripped half as hard at
+cfl 0.8 (R = 2: 0.85, 0.92, 0.96 deep, heaps 1.08–1.12 h; the studio's dragged smear brightened
+its trough by 26 grey levels, under the 40 its browser test asks).
 """
 
 from __future__ import annotations

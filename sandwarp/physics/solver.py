@@ -27,6 +27,10 @@ from sandwarp.warp_bridge import init_warp
 
 MAX_CONTACTS = int(sand_tools.MAX_CONTACTS)
 SCATTER_THREADS = 256  # threads (particles) a thread block of ``p2g_blocks`` scatters together
+# A smear grips the sand in SMEAR_GRIP_CFL·dx/c s (c the elastic wave speed): the blend it took in
+# one step at cfl 0.4, where it was tuned, as a rate, so that it grips alike at any step
+# (``sand_tools.smear_velocity``).
+SMEAR_GRIP_CFL = 0.4
 
 
 def inertial_rise(material: SandMaterial) -> plasticity.InertialRise:
@@ -272,7 +276,8 @@ class MPMSolver:
         commands.append(launch(mpm.grid_update, tuple(dom.resolution),
                                [self.grid_mv, self.grid_m, self.dt, wp.vec3(*cfg.gravity_vector), origin,
                                 float(dom.dx), int(dom.floor_index), self.floor_friction, int(cfg.walls),
-                                self.contact_center, self.contact_velocity, self.contact_params, self.gate]))
+                                self.contact_center, self.contact_velocity, self.contact_params,
+                                float(SMEAR_GRIP_CFL * dom.dx / mat.wave_speed), self.gate]))
         commands.append(launch(mpm.g2p, self.capacity,
                                [self.x, self.v, self.affine, self.deform, self.stress, self.vcorr, self.n_active_dev,
                                 self.dt, self.grid_mv, origin, float(dom.dx), float(mat.mu), float(mat.lam),
