@@ -21,9 +21,9 @@ class SimConfig:
             steps keep more of a flow's motion: a column collapse 12 cells across on the glass
             (``examples/validation/column_collapse.py``, a = 0.5) runs out 25 % short of Lube et
             al.'s law at cfl 0.4 and 20 % at 0.8, and costs half as much.  The default 0.8 keeps
-            to the elastic step's stability: a cohesive (elastic) block dropped on the table stays
-            stable up to cfl 1.0 for ν ≤ 0.3 (the default sand), 0.95 for ν = 0.45 and 0.85 for
-            ν = 0.49 (2-core CPU, 2026).
+            to the elastic step's stability: a cohesive (elastic) block kicked on the table stays
+            stable up to cfl 1.0 for ν ≤ 0.4 (the default sand: 0.3), 0.9 for ν = 0.45–0.47 and
+            0.85 for ν = 0.49–0.495, and blows up at 0.9 there (2-core CPU, 2026).
         dt_min: smallest allowed step, s (a step below it is taken at dt_min; if that is unstable
             the NaN check stops the run).
         dt_max: largest allowed step, s.
