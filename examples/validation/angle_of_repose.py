@@ -138,7 +138,16 @@ bound is 20 %), the incline's layers stopped at 23.3°, 29.6° and 37.2° for φ
 the poured piles stood at 29.7° (φ = 32°) and 39.6° (40°).  Kept on the surface matched to the flows
 (sin φ_MC = tan φ), 0.3 of the rule's rotation (φ = 40°) let the incline's layer run on up to 45.1°
 and still left the slowly released column at 36.3°.  The draining flank's shortfall and the flows'
-strength come from the same flow rule, and neither variant holds both.
+strength come from the same flow rule, and neither variant holds both.  A single-slip form of the
+rule, re-built at the default step (cfl 0.8; the stress returned by taking shear off the faster
+characteristic only, its two normal stresses kept, the one chosen by the full velocity gradient so
+that a simple shear's material plane wins over its spinning conjugate; sin φ_MC = sin φ), reached
+the same material-point state (K = 1.81, τ = tan φ · σ_n for φ = 32°) and in a steady shear that
+also stretches the plane at 0.16 of its shear rate held 30.7° and 38.4° for φ = 32° and 40°, where
+the coaxial rule holds 26.0° and 31.4°.  In the channel it did worse: the slowly released columns
+stood at 23.8° and 19.7° (26.4° and 29.2° at cfl 0.4: the rule depends on the step) and the
+glass-base runouts at a = 0.5, 1 and 3 came out +23, +22 and +44 % (a = 1 and 3 at cfl 0.4: +8 and
++49 %): the weaker sand flowed farther and thinner, and stretched more as it drained.
 """
 
 from __future__ import annotations
