@@ -1,6 +1,8 @@
 """Wipes in the drawing process: drawn after the sand they cut into, shown as sand taken away along
 their path, and the process ends on the fitted picture C = max(b − c·max(D − W, 0), 0)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -131,6 +133,28 @@ def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
         save_particles(os.path.join(d, "p.npz"), particles)
         again = lifted_wipes(load_particles(os.path.join(d, "p.npz")))
     assert [a.start for a in again] == starts
+
+
+def test_a_wipe_that_runs_past_the_picture_edge_is_kept_as_a_finger_along_the_edge():
+    """A fitted wipe's kernels may lie off the canvas: its smear is clamped to the canvas, so that
+    ``simulate`` replays it (it used to stop ``sandwarp run --physics`` with "path leaves the canvas")."""
+    from sandwarp.physics.lift import lift_strokes
+    from sandwarp.physics.wipes import lifted_wipes
+
+    s = dark_field_with_light_lines()
+    means = s.means.copy()
+    last = np.flatnonzero(s.kind == 1)[-1]
+    points = slice(s.offsets[last], s.offsets[last + 1])
+    means[points, 0] += 20.0  # the line now runs 10 px past the right edge
+    means[s.offsets[last], 1] = -3.0  # and its first kernel above the top
+    s = dataclasses.replace(s.with_order(drawing_order(s)), means=means.astype(np.float32))
+    assert means[points, 0].max() > s.width and means[points, 1].min() < 0
+    wipes = lifted_wipes(lift_strokes(s, budget=4000))
+    assert len(wipes) == s.n_wipes
+    path = next(a.path for a in wipes if np.allclose(a.path[1:, 1], means[points, 1][1:]))
+    inside = (means[points, 0] <= s.width) & (means[points, 1] >= 0)
+    np.testing.assert_allclose(path[inside], means[points][inside])  # kept where it was on the canvas
+    assert path[:, 0].max() == s.width and path[:, 1].min() == 0.0
 
 
 def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines(device):

@@ -68,12 +68,16 @@ def wipe_radius_px(strokes: Strokes, stroke: int, domain: Domain) -> float:
 
 def wipe_smears(strokes: Strokes, windows: np.ndarray, domain: Domain) -> list[Smear]:
     """One ``Smear`` per wipe stroke, in drawing order, acting during its (start, end) s of ``windows``
-    ((N, 2), every stroke's time window) over the sand of ``domain``."""
+    ((N, 2), every stroke's time window) over the sand of ``domain``.
+
+    A fitted curve may run past the picture's edge (its kernels are free to); the finger's path is
+    its kernel centres clamped to the canvas, so it runs along the edge of the table there."""
     depth_px = float(domain.interior()[1][2] / domain.world_per_pixel)
+    height, width = domain.image_size
     out = []
     for i in wipes_in_order(strokes):
         start, end = (float(v) for v in windows[i])
-        path = strokes.means[strokes.stroke_points(i)].astype(np.float64)
+        path = np.clip(strokes.means[strokes.stroke_points(i)].astype(np.float64), 0.0, [float(width), float(height)])
         out.append(Smear(start, max(end - start, 1e-6), path, wipe_radius_px(strokes, int(i), domain), depth_px, 1.0))
     return out
 
