@@ -139,15 +139,31 @@ the poured piles stood at 29.7° (φ = 32°) and 39.6° (40°).  Kept on the sur
 (sin φ_MC = tan φ), 0.3 of the rule's rotation (φ = 40°) let the incline's layer run on up to 45.1°
 and still left the slowly released column at 36.3°.  The draining flank's shortfall and the flows'
 strength come from the same flow rule, and neither variant holds both.  A single-slip form of the
-rule, re-built at the default step (cfl 0.8; the stress returned by taking shear off the faster
-characteristic only, its two normal stresses kept, the one chosen by the full velocity gradient so
-that a simple shear's material plane wins over its spinning conjugate; sin φ_MC = sin φ), reached
-the same material-point state (K = 1.81, τ = tan φ · σ_n for φ = 32°) and in a steady shear that
-also stretches the plane at 0.16 of its shear rate held 30.7° and 38.4° for φ = 32° and 40°, where
-the coaxial rule holds 26.0° and 31.4°.  In the channel it did worse: the slowly released columns
-stood at 23.8° and 19.7° (26.4° and 29.2° at cfl 0.4: the rule depends on the step) and the
-glass-base runouts at a = 0.5, 1 and 3 came out +23, +22 and +44 % (a = 1 and 3 at cfl 0.4: +8 and
-+49 %): the weaker sand flowed farther and thinner, and stretched more as it drained.
+rule, re-built at the default step (cfl 0.8; kept on the branch ``experiment/double-shearing``, not
+on main): the stress returned by taking shear off the two characteristics only, their normal
+stresses kept, the slip shared between them in proportion to the rate at which the velocity
+gradient shears each (the full gradient, so that a simple shear's own plane wins over its spinning
+conjugate) plus an equal share s_L of the rate at which the load carries the stress past the
+surface; sin φ_MC = sin φ, the μ(I) rise on the characteristic's τ/σ_n.  A material point reaches
+the double-shearing state (simple shear: K = 1.68, 31.9° held for φ = 32°) and, sheared while it
+stretches along the shear plane at 0.16 of the shear rate, holds 30.0° and 37.5° for φ = 32° and
+40°, where the coaxial rule holds 26.0° and 31.4°.  With s_L = 0 the sand at rest crept (velocity
+noise sent its slip from one characteristic to the other): the slowly released columns stood at
+23.8° and 19.7°.  With s_L = 0.1 (0.2, 0.3) they stand at 31.3° (30.4°, 30.7°) and 37.3° (38.3°,
+38.1°), and at 23.4° for φ = 25°; the glass-base runouts at a = 0.5, 1, 3 are −4, +2, +4 % and the
+rough-base ones −16, −11, −7 %, all within the bound; the dam breaks stand at 20.5°, 27.0° and 31.7°
+and the 60° face at 20.0°, 29.5° and 39.4° for φ = 25°, 32° and 40°.  But the heaps built in three
+dimensions stood lower: the hollow cylinders at 23.6°, 27.6° and 32.6° (s_L = 0.2; 27.6° for φ = 32°
+at 0.1 and 27.5° at 0.3) and the poured φ = 25° pile at 22.3° (0.2 and 0.3), because on a round heap
+the least compression is the hoop stress and the characteristics that slip are not planes of the
+flank; and the incline's layer (60 cells long, free ends) ran on down to 22.9°, 29.6° and 36.1°
+(0.2; 34.2° for φ = 40° at 0.1; at 120 cells long, 38° for φ = 40°): wherever the stress has not
+turned to a characteristic the surface of sin φ is weaker than the coaxial rule's.  With the rise
+added to sin φ instead (about 1.7 times stronger at φ = 32°) and s_L = 0.1 the heaps stood at
+23.7°, 31.6° and 41.0° (poured) and 28.1°, 34.2° and 41.0° (hollow cylinder), the slowly released
+columns at 32.0° and 38.1°, but the incline stayed low (22.9°, 29.9°, 34.9°) and the dam breaks
+too (20.9°, 27.0°, 32.0°).  Not kept: it holds the plane draining flanks and the runouts and loses
+the round heaps and the incline.
 """
 
 from __future__ import annotations
