@@ -213,7 +213,7 @@ def test_volume_correction_keeps_reloosened_sand_stress_free(device):
     deform, tau, vc = return_map(stretch, [0.0], device)
     np.testing.assert_allclose(deform[0], np.eye(3), atol=1e-6)  # separated: back to the tip
     np.testing.assert_allclose(tau[0], 0.0, atol=1e-6)
-    np.testing.assert_allclose(vc[0], 3 * np.log(1.02), rtol=1e-5)
+    np.testing.assert_allclose(vc[0], 3 * np.log(1.02), rtol=1e-4)  # float32 logarithms (2e-5 apart on CUDA)
     # compressing by less than it gained: still loose, no pressure
     deform, tau, vc2 = return_map(np.diag([0.99] * 3), vc, device)
     np.testing.assert_allclose(tau[0], 0.0, atol=1e-6)
