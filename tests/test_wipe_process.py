@@ -138,6 +138,7 @@ def test_lift_keeps_the_wipes_as_edits_that_simulate_replays():
 def test_a_wipe_that_runs_past_the_picture_edge_is_kept_as_a_finger_along_the_edge():
     """A fitted wipe's kernels may lie off the canvas: its smear is clamped to the canvas, so that
     ``simulate`` replays it (it used to stop ``sandwarp run --physics`` with "path leaves the canvas")."""
+    from sandwarp.physics.edits import parse_edits
     from sandwarp.physics.lift import lift_strokes
     from sandwarp.physics.wipes import lifted_wipes
 
@@ -155,6 +156,16 @@ def test_a_wipe_that_runs_past_the_picture_edge_is_kept_as_a_finger_along_the_ed
     inside = (means[points, 0] <= s.width) & (means[points, 1] >= 0)
     np.testing.assert_allclose(path[inside], means[points][inside])  # kept where it was on the canvas
     assert path[:, 0].max() == s.width and path[:, 1].min() == 0.0
+    # a file lifted before the paths were clamped is still read, its path clamped on reading
+    particles = lift_strokes(s, budget=4000)
+    old = particles.meta["wipes"]
+    for action, i in zip(old["actions"], np.flatnonzero(s.kind == 1)[np.argsort(s.order[s.kind == 1])]):
+        action["path"] = s.means[s.offsets[i]:s.offsets[i + 1]].astype(float).tolist()
+    assert any(p[0] > s.width for a in old["actions"] for p in a["path"])
+    again = lifted_wipes(particles)
+    assert max(a.path[:, 0].max() for a in again) == s.width
+    with pytest.raises(SandwarpError, match="leaves the"):  # a user's edits.json is still held to the canvas
+        parse_edits(old, (s.height, s.width))
 
 
 def test_wipe_removal_plan_lifts_the_sand_whose_footprint_reaches_into_the_lines(device):

@@ -118,7 +118,7 @@ def field_problems(obj: dict, required: set[str], optional: set[str], kind_key: 
     return sorted(required - obj.keys()), sorted(obj.keys() - required - optional - {kind_key})
 
 
-def _path(action: dict, where: str, width: int, height: int) -> np.ndarray:
+def _path(action: dict, where: str, width: int, height: int, clamp: bool = False) -> np.ndarray:
     points = action["path"]
     if not isinstance(points, list) or not 1 <= len(points) <= MAX_PATH_POINTS:
         raise SandwarpError(f"{where}: path must be a list of 1 to {MAX_PATH_POINTS:,} [x, y] pixel points")
@@ -134,13 +134,19 @@ def _path(action: dict, where: str, width: int, height: int) -> np.ndarray:
         raise SandwarpError(f"{where}: path must be a list of [x, y] pixel points")
     if not np.all(np.isfinite(path)):
         raise SandwarpError(f"{where}: path contains NaN or infinity")
+    if clamp:
+        return np.clip(path, 0.0, [float(width), float(height)])
     if np.any(path < 0) or np.any(path[:, 0] > width) or np.any(path[:, 1] > height):
         raise SandwarpError(f"{where}: path leaves the {width}x{height} px canvas")
     return path
 
 
-def parse_edits(data, image_size: tuple[int, int]) -> list[Action]:
-    """Validate a parsed ``edits.json`` against a canvas of ``image_size`` (H, W) px."""
+def parse_edits(data, image_size: tuple[int, int], clamp_paths: bool = False) -> list[Action]:
+    """Validate a parsed ``edits.json`` against a canvas of ``image_size`` (H, W) px.
+
+    ``clamp_paths``: paths that leave the canvas are clamped to it instead of refused (the wipes
+    that ``lift`` keeps, whose fitted curves may run past the picture's edge).
+    """
     if not isinstance(data, dict):
         raise SandwarpError("edits: the file must be a JSON object with format and actions")
     fmt = data.get("format")
@@ -177,7 +183,7 @@ def parse_edits(data, image_size: tuple[int, int]) -> list[Action]:
             if total_points > MAX_TOTAL_POINTS:
                 raise SandwarpError(f"edits: more than {MAX_TOTAL_POINTS:,} path points in all")
         if kind == "smear":
-            out.append(Smear(start, duration, _path(act, where, w, h), _number(act, "radius", where, 0.0, True, size),
+            out.append(Smear(start, duration, _path(act, where, w, h, clamp_paths), _number(act, "radius", where, 0.0, True, size),
                              _number(act, "depth", where, 0.0, True, size),
                              _number(act, "strength", where, 0.0, False, 1.0)))
         elif kind == "pour":
@@ -188,7 +194,7 @@ def parse_edits(data, image_size: tuple[int, int]) -> list[Action]:
                         and all(safe_json.is_finite_number(v) and 0 <= v <= MAX_EXTINCTION for v in values)):
                     raise SandwarpError(f"{where}: extinction must be three finite numbers in [0, {MAX_EXTINCTION:g}]")
                 ext = tuple(float(v) for v in values)
-            out.append(Pour(start, duration, _path(act, where, w, h),
+            out.append(Pour(start, duration, _path(act, where, w, h, clamp_paths),
                             _number(act, "rate", where, 0.0, True, MAX_RATE),
                             _number(act, "radius", where, 0.0, True, size),
                             _number(act, "height", where, 0.0, True, size),

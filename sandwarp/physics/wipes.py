@@ -89,9 +89,10 @@ def wipe_edits(strokes: Strokes, domain: Domain) -> dict:
 
 
 def lifted_wipes(particles: Particles) -> list[Action]:
-    """The validated wipe smears ``lift`` kept in ``particles.meta`` ([] when there are none)."""
+    """The validated wipe smears ``lift`` kept in ``particles.meta`` ([] when there are none); their
+    paths clamped to the canvas (files lifted before ``wipe_smears`` clamped them)."""
     data = particles.meta.get("wipes")
-    return parse_edits(data, particles.domain.image_size) if data is not None else []
+    return parse_edits(data, particles.domain.image_size, clamp_paths=True) if data is not None else []
 
 
 def finger_kernels(strokes: Strokes) -> np.ndarray:
