@@ -265,8 +265,9 @@ def elastic_block_top_speed(device, cfl, poisson_ratio, cells=6, dx=0.002, secon
 @pytest.mark.parametrize("poisson_ratio", [0.3, 0.45])
 def test_the_default_step_keeps_an_elastic_block_stable(device, poisson_ratio):
     """The explicit elastic step is stable below cfl ≈ 1.0 (ν = 0.3) and 0.95 (ν = 0.45): at the default
-    step the kicked block's top speed is within 1.3× of its speed at half the step (less damped by
-    fewer transfers), while a ν = 0.45 block stepped at cfl 1.0 blows up (1.5 against 0.007 m/s)."""
+    step the kicked block's top speed is within 3× of its speed at half the step (measured 1.25× and
+    1.13×: less damped by fewer transfers), while a ν = 0.45 block stepped at cfl 1.0 blows up (1.5
+    against 0.007 m/s)."""
     default = SimConfig().cfl
     assert elastic_block_top_speed(device, default, poisson_ratio) < 3.0 * elastic_block_top_speed(
         device, default / 2, poisson_ratio)
@@ -314,7 +315,7 @@ def _smear_steps(pos: wp.array(dtype=wp.vec3), h: float, steps: int, grip_time: 
 
 
 def test_a_smear_grips_the_sand_alike_at_any_step(device):
-    """Two half steps of a finger on resting sand leave the node velocities of one whole step, from
+    """Two or eight sub-steps of a finger on resting sand leave the node velocities of one whole step, from
     under the finger's middle (where it carries the sand along) to its rim (where it barely grips)."""
     r = np.linspace(0.0, 0.0095, 8)
     pos = wp.array(np.stack([r, np.zeros_like(r), np.zeros_like(r)], 1).astype(np.float32), dtype=wp.vec3,

@@ -118,6 +118,11 @@ def field_problems(obj: dict, required: set[str], optional: set[str], kind_key: 
     return sorted(required - obj.keys()), sorted(obj.keys() - required - optional - {kind_key})
 
 
+def clamp_to_canvas(path: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(N, 2) float64 [x, y] px points clamped into the canvas [0, width] × [0, height]."""
+    return np.clip(np.asarray(path, dtype=np.float64), 0.0, [float(width), float(height)])
+
+
 def _path(action: dict, where: str, width: int, height: int, clamp: bool = False) -> np.ndarray:
     points = action["path"]
     if not isinstance(points, list) or not 1 <= len(points) <= MAX_PATH_POINTS:
@@ -135,7 +140,7 @@ def _path(action: dict, where: str, width: int, height: int, clamp: bool = False
     if not np.all(np.isfinite(path)):
         raise SandwarpError(f"{where}: path contains NaN or infinity")
     if clamp:
-        return np.clip(path, 0.0, [float(width), float(height)])
+        return clamp_to_canvas(path, width, height)
     if np.any(path < 0) or np.any(path[:, 0] > width) or np.any(path[:, 1] > height):
         raise SandwarpError(f"{where}: path leaves the {width}x{height} px canvas")
     return path

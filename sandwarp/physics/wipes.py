@@ -25,7 +25,7 @@ import warp as wp
 
 from sandwarp.errors import SandwarpError
 from sandwarp.kernels import wipe as wipe_kernels
-from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, parse_edits
+from sandwarp.physics.edits import EDITS_FORMAT, Action, Smear, action_to_json, clamp_to_canvas, parse_edits
 from sandwarp.physics.runner import Control
 from sandwarp.physics.particles import Domain, Particles
 from sandwarp.physics.render import column_maps, gather_at_particles, optical_depth_of
@@ -77,7 +77,7 @@ def wipe_smears(strokes: Strokes, windows: np.ndarray, domain: Domain) -> list[S
     out = []
     for i in wipes_in_order(strokes):
         start, end = (float(v) for v in windows[i])
-        path = np.clip(strokes.means[strokes.stroke_points(i)].astype(np.float64), 0.0, [float(width), float(height)])
+        path = clamp_to_canvas(strokes.means[strokes.stroke_points(i)], width, height)
         out.append(Smear(start, max(end - start, 1e-6), path, wipe_radius_px(strokes, int(i), domain), depth_px, 1.0))
     return out
 
