@@ -61,7 +61,7 @@ def test_a_steep_face_collapses_to_the_friction_angle():
 
     On the rough base it stands at 28.4° for φ = 32° at the default step (cfl 0.8), and stood at
     30.0° at cfl 0.4 (29.9° without the μ(I) rise, 31.9° on the old rough base that held its nodes
-    still; ``angle_of_repose.py``): a draining flank stands under φ, the open point of the sand.
+    still; ``examples/validation/FINDINGS.md``): a draining flank stands under φ, the open point of the sand.
     """
     phi, dx = 32.0, 0.0025
     spacing = dx / common.PPC

@@ -26,206 +26,25 @@ deposits of the laws).  Hollow cylinder: the same slow release in the method's o
 (``hollow_cylinder``), a round column in a smooth cylinder lifted off it, its heap fitted as the
 poured pile's.
 
-At the default step (``SimConfig.cfl`` 0.8; 2-core CPU, default resolution, the default sand with
-the μ(I) rise below) the poured piles stand at 24.1°, 31.5° and 40.9° for φ = 25°, 32° and 40°
-(38.8° for φ = 40° at 16 cells high, 48,736 particles, 12 min), the collapsed columns at 20.5°,
-25.8° and 30.4° with the gate lifted at once and at 23.0°, 28.2° and 32.6° released slowly, the
-hollow cylinders at 25.2°, 28.8° and 32.6°, and the 60° face at 28.4° (``tests/test_validation.py``).
-On an H100 (CUDA, the same code) the piles stand at 24.2°, 31.6° and 40.6° at 8 cells high,
-24.1°, 30.2° and 38.3° at 16 and 23.7°, 28.6° and 34.1° at 32 (up to 1.26M particles): they have
-not converged.  The figures that follow were
-measured at cfl 0.4, the default before, whose transfers damp the sand twice as often: the slowly
-released deposits stand within 0.8° of them, the dam breaks −0.5°, +0.3° and −1.0° from them, the
-failing face 1.6° lower, and the φ = 40° pile 1.6° lower, now within the bound.
+The hollow cylinder is a smooth cylinder (``MPMSolver.set_cylinder_gate``) of radius R0 = 6 cells
+(3 cm) filled with sand to 2·R0 on the rough base, settled and lifted at ``RELEASE``·√(g·H0).  Heap
+poured in the channel (``channel_heap``, printed and recorded, not scored): the same stream, 0.75
+cells in radius, poured across the middle of the collapsed columns' channel (two cells wide, smooth
+side walls: plane strain) until a heap of ``cells`` cells' height at φ has fallen.  Each collapsed
+column also prints the fit ``behind the gate`` (x < L0, where sand drained away from under a
+failing face) and ``beyond it`` (sand that spilled out and heaped up).
 
-Heap poured in the channel (``channel_heap``, printed and recorded, not scored): the same stream,
-0.75 cells in radius, poured across the middle of the collapsed columns' channel (two cells wide,
-smooth side walls: plane strain) until a heap of ``cells`` cells' height at φ has fallen.  It
-stands under φ at every resolution where the cone stands at it: on an H200 at 8, 16 and 32 cells
-high, 20.7°, 20.7°, 21.8° (φ = 25°), 24.7°, 27.7°, 26.9° (32°) and 40.3°, 37.4°, 34.8° (40°); on the
-2-core CPU at 8 cells 20.5°, 24.6°, 36.9° (27.8° for φ = 32° at 16).  In its flank (1–3 cells under
-the surface, 30–70 % of the height) σ_ss/σ_nn is 0.8–1.0 for φ = 25° and 32°, so the flank is held as
-the drained ones are (the formula below), and more than half of its particles there carry no stress
-(separated sand, ``vcorr`` > 0).  Without the volume correction (its memory zeroed each step, a
-trial) the φ = 32° heap stands at 18.5° (CPU, 8 cells): the separated sand is not what lowers it.
-So the collapsed columns' shortfall is in large part that of their plane-strain channel: a surface
-avalanche that can only stretch along its slope (no hoop to spread into, as on a cone) leaves
-σ_ss < σ_nn where it stops, whether it poured or drained.
-
-Where the collapsed columns fall short (2-core CPU, default resolution, cfl 0.8): the printed
-``behind the gate`` and ``beyond it`` are the same fit on the surface behind the gate's place
-(x < L0, where sand drained away from under a face that failed) and beyond it (sand that spilled
-out and heaped up).  Behind the gate the deposits stand at 19.1°, 25.3° and 24.7° for φ = 25°, 32°
-and 40° with the gate lifted at once and at 20.0°, 23.6° and 24.4° released slowly: about 24°
-whatever φ above 25°.  Beyond it they stand at 20.5°, 27.3° and 34.4°, and 22.3°, 31.0° and 36.6°.
-The sand that failed and stretched as it drained is what stands low; the sand that heaped up from
-the spill follows φ, 1–4° under it.  Released more slowly, the heap beyond the gate grows steeper
-while the slope behind it does not: at 0.1, 0.03, 0.01 and 0.003·√(g·H0) the whole fit gives
-26.8°, 28.2°, 29.7° and 27.8° for φ = 32° and 32.1°, 32.6°, 33.6° and 41.4° for φ = 40°; at 0.01
-and 0.003 it stands at 28.6° and 22.0° behind the gate and 30.7° and 29.8° beyond it (φ = 32°), and
-at 25.0° and 23.2° behind and 36.6° and 52.3° beyond it (φ = 40°; 0.003 is a 272 s run).  A
-slower release does not converge to φ: it shifts the fit's 20–80 % band onto the spilled heap.  On
-an H200 (``--release``): at 0.01 the slow columns stand at 22.8°, 29.1°, 33.2° (20.0°, 29.2°, 25.5°
-behind the gate) and the hollow cylinders at 24.6°, 30.0°, 34.2°; at 0.003 the columns at 21.8°,
-28.6°, 41.0° (18.5°, 23.3°, 30.8° behind the gate, 21.7°, 28.9°, 42.3° beyond it) and the hollow
-cylinders at 25.0°, 30.8°, 35.6°: the round heaps rise toward φ as the lift slows (φ = 40°: 32.6°,
-34.2°, 35.6° at 0.03, 0.01, 0.003) but the φ = 40° heap is still 4.4° under it.  Nor is the grid
-the cause: at 12, 24, 48 and 96 cells across (H200; 147,456 particles at 96) the slowly released
-columns stand at 22.9°, 22.1°, 22.0°, 22.2° (φ = 25°), 28.4°, 28.2°, 27.3°, 28.9° (32°) and 31.6°,
-29.7°, 32.4°, 30.5° (40°), the dam breaks at 20.4°, 19.8°, 19.5°, 19.5°, 25.8°, 25.9°, 25.9°, 26.4°
-and 30.4°, 32.4°, 33.6°, 34.3°; behind the gate the φ = 40° dam break rises from 24.9° to 31.2° and
-its slow release stays at 22–28°.  The deposits converge 3–10° under φ: the continuum, not its
-resolution, stands them there.  (The rough-base runout at a = 1 for φ = 32° grows from 0.90 to 1.22
-L0 over the same grids, the law's 1.2 at 96 cells.)
-In a dam break, moreover, the laws this suite holds the runouts to bound the deposit's slope by
-themselves, whatever the grains (Lube et al. 2005 find them independent of the material): at a = 1
-the chord from the deposit's peak to its front, atan(H∞/(L0 + ΔL)), is 24.4° at the laws' values
-(ΔL/L0 = 1.2, H∞/L0 = 1) and 18–32° across their ± 20 %, and a deposit whose flank stands at 40°
-from a crest 0.8–1 L0 high holds the column's area only if it ends 0.6–0.73 L0 beyond the gate,
-39–50 % short of the law (at 30°, the bound's lower edge for φ = 32°, 21–28 % short).  So the
-dam break is no measurement of the angle of repose; the quasi-static release is.  On an H200 (CUDA, the same code, one device
-run) the suite gives, at the default resolution and at ``--refine 2``: poured piles 24.2°, 31.6°,
-40.6° and 24.0°, 30.2°, 38.2°; dam breaks 20.4°, 25.8°, 30.4° and 19.8°, 25.9°, 32.1°; slow
-releases 23.0°, 28.4°, 31.5° and 22.1°, 28.2°, 29.6°; hollow cylinders 25.3°, 28.9°, 32.6° and
-23.4°, 28.6°, 31.8°.  The double-shearing flow rule of ``experiment/double-shearing``, rebased and
-with the minor axis at the triaxial-compression edge chosen by the flow (branch ``experiment/ds3d``,
-not on main; load share 0.1), gave in the same run: poured piles 23.4°, 30.8°, 39.6° and 24.5°,
-31.1°, 37.6°; slow releases 22.7°, 31.1°, 38.7° at the default resolution but 21.9°, 29.4°, 32.5°
-at ``--refine 2``; hollow cylinders 28.6°, 34.2°, 41.0° and 25.6°, 32.7°, 38.2°; the glass-base
-runouts −3, +1, +3, +8 % and +14, +15, +18, +17 % (the a = 3 height −20 %); the incline's stopping
-slopes 22.9°, 29.6°, 34.6°.  It holds the slowly drained flanks at the default resolution only, and
-loses them on the finer grid: not kept.
-
-The default sand's friction rises in fast flows (the μ(I) rheology, ``SandMaterial.friction_rise``;
-``column_collapse.py``).  With it (2-core CPU, default resolution, cfl 0.4) the poured piles stand at 23.6°,
-31.9° and 42.5° for φ = 25°, 32° and 40° (38.2° for φ = 40° at 16 cells high, 48,736 particles, 24
-min), the collapsed columns at 21.0°, 25.5° and 31.4° with the gate lifted at once and at 23.6°,
-28.1° and 32.5° released slowly, the hollow cylinders at 25.2°, 29.0° and 31.8°, and a 60° face
-failing on the rough base at 30.0° for φ = 32° (``tests/test_validation.py``).  The rise brings the
-φ = 40° pile 1.3° nearer φ and leaves every draining deposit within 0.9° of the rate-independent
-sand's: what holds them low is the stress along the flank (below), not how fast it drains.  Nor is
-it a soft skeleton: ten times stiffer (E = 1 MPa) the slowly released φ = 40° column stands at 32.9°
-(32.5°); nor the volume correction: without it that column stands at 33.3° and the φ = 32° dam break
-at 25.6° (25.5°).  Nor the grid: at 24 cells across, the φ = 32° column stands at 25.4° lifted at
-once and 27.6° released slowly (25.5° and 28.1° at 12); at the ``--fast`` size (4 cells) the φ = 32°
-pile stands at 33.1°.  The rest of this docstring is without the rise.
-
-The rough base (``ROUGH_FLOOR``) is a Coulomb table as rough as the sand: the solver caps its
-friction at tan φ.  It used to hold its grid nodes still, which every step deleted the momentum that
-the grid transfer carried onto them, a drag by the step (``incline.py``).  On the capped base
-(2-core CPU, default resolution) the poured piles stand at 23.5°, 31.8° and 43.8° for φ = 25°, 32°
-and 40° (23.4°, 31.4° and 41.9° on the still nodes), and at 37.5° for φ = 40° at 16 cells high
-(48,736 particles, 22 min; 37.4° on the still nodes): 43.8° and 37.5° at 8 and 16 cells, so the
-φ = 40° pile now fails at the default resolution as well as at the finer one, and still falls by
-about 6° a halving.  At the ``--fast`` size (4 cells) the φ = 32° pile stands at 33.4° (29.3°), and
-the φ = 40° cone is too small for three surface bins between 20 % and 80 % of its height (no fit;
-47.2° on the still nodes).  The collapsed columns stand at 20.1°, 26.3° and 31.5° with the gate
-lifted at once and at 23.4°, 28.4° and 32.4° released slowly, the hollow cylinders at 25.1°, 28.7°
-and 32.4°: within 0.9° of the still-node figures.  A 60° face failing on it stands at 29.9° for
-φ = 32° (31.9°; ``tests/test_validation.py``).  The figures in the rest of this docstring were
-measured on the still nodes.
-
-Why the piles stood low, and the fix (2-core CPU, φ = 32° unless said): with a Drucker–Prager cone
-matched to surface flows (√J₂ = tan φ · p at every Lode angle) the poured pile stood at 22.1° at 4
-cells and 26.3° at 8.  The sand under a growing heap is in triaxial compression, where real sand
-(Mohr–Coulomb, Lade, Matsuoka–Nakai) takes a larger deviator than in shear; the cone matched to the
-flows gives it the shear strength, and the heap's interior yields and creeps out.  With the
-Mohr–Coulomb surface (``kernels.plasticity``, matched so that flows still stop at φ: the incline
-holds within 2°) the default 8-cell piles stand at 23.4°, 31.4° and 41.9° for φ = 25°, 32° and 40°
-(at 4 cells: 21.5°, 29.3° and 47.2°; at 1/5 of the stream, ``--flux 0.2``, 24.0° and 32.6° for 25°
-and 32°).  They do not settle as the grid is refined: at 16 cells high (``--refine 2``, dx = 2.5 mm,
-the same funnel and feed, 48,736 particles, 23 min; its fastest grains still at 17 mm/s when the run
-ends 1.5 s after the pour, where the 8-cell piles' are at 3–5 mm/s) the φ = 40° pile stands at
-37.4°, so 47.2°, 41.9° and 37.4° at 4, 8 and 16 cells (the 4-cell cone is half the size at the same
-dx: the model's only length is the cell); with the outlet 5 mm lower it stood at 38.4°, and through
-a funnel of 1.5 fine cells (half the radius, a quarter of the feed; what ``--refine`` poured before
-the funnel was kept in metres) at 35.9°.  The φ = 32° pile at 16 cells (87,882 particles, 47 min, at
-rest) stands at 30.1°, within 2° (29.3°, 31.4° and 30.1° at 4, 8 and 16 cells); φ = 25° at 16 cells
-is not measured.  With the cone, a slower feed raised the piles (30.5° at 4 cells at 1/20 of the
-stream, ``--flux``: smaller avalanches load the heap more gently), while a stiffer skeleton, a μ(I)
-rise of the friction in fast flows or pouring at rest density barely moved them.
-
-The deposits of collapsed columns (a = 1, rough base, 12 cells across) stand lower, 19.7°, 25.7° and
-31.4° with the gate lifted at once, 5–9° under φ (26.2°, 25.7° and 25.1° at 6, 12 and 24 cells
-across for φ = 32°; Warnett et al. 2014, Granular Matter 16, 115, measure the deposit angles of
-collapsed columns to depend on the aspect ratio and the column's size in grains), and 23.3°, 28.0°
-and 32.4° released slowly (at 0.1 and 0.3 √(g·H0): 26.8° for φ = 32°; at 24 cells and 0.1: 26.0°).
-They are not yet within 2° of φ for 32° and 40°, and the dynamics of the release are not the cause.
-The cause is the stress along the flank: the Mohr–Coulomb surface is matched so that sand sheared
-with equal normal stresses (σ_ss = σ_nn, a steady flow) holds τ = tan φ · σ_nn; with K = σ_ss/σ_nn ≠
-1 it holds less, tan²θ = ((1 + K)/2)² sin²φ_MC − ((1 − K)/2)².  On the flank of the slowly released
-φ = 40° deposit, at rest, K is 0.59 (median over its particles within four cells of the surface) and
-τ/σ_nn = 0.63: the formula gives 32.4° for K = 0.59, and the flank stands at 32.4° (released at 0.1
-√(g·H0), ν = 0.45 instead of 0.3, a column settled nearer K = 1, gives 32.4° against 32.1°: K is not
-the column's elastic state but the flow's).  The dam break's φ = 32° flank has K = 0.77 and τ/σ_nn =
-0.49, under the 0.54 it could hold: it stopped short of yield, its sand run out by its momentum. A
-60° face failing in the same channel (``tests/test_validation.py``) comes to rest with K = 0.82 and
-stands at 31.9°.  A poured cone's flank (φ = 32°) comes to rest compressed along it instead, K = 0.9
-at the surface and 1.1–1.5 in the four cells under it, with the hoop stress the smallest (0.4–0.6
-σ_nn): its avalanches spread around the cone, a plane flank's can only stretch along the slope.
-The numerics are not the cause either: the slowly released φ = 40° column stands at 32.2° with half the
-time step (``cfl`` 0.2) and at 32.3° with 3³ particles a cell, against 32.4°.
-
-Hollow cylinder (``hollow_cylinder``): the review's hollow-cylinder method in its own, axisymmetric
-geometry, a smooth cylinder (``MPMSolver.set_cylinder_gate``) of radius R0 = 6 cells (3 cm) filled
-with sand to 2·R0 on the rough base, settled and lifted at ``RELEASE``·√(g·H0): its heaps stand at
-24.6°, 28.1° and 31.5° for φ = 25°, 32° and 40° (lifted at 0.1·√(g·H0): 26.9° and 31.5° for 32° and
-40°), the channel's slow-release figures within 1°.  So the plane geometry is not the cause: a
-heap left by sand draining off a column stands under φ in both, while a heap built by pouring
-stands at φ.
-Tried, not kept: a static strength above the flowing one (real sand's avalanches start steeper than
-they stop): sand that did not yield in the step before held to the surface of φ + 4°, yielding sand
-to φ's.  The slowly released φ = 40° column then stands at 30.7° (against 32.4°) and the poured pile
-at 41.5° (41.9°): a draining flank comes to rest at the strength of its flowing sand, so a static
-strength does not raise it.  Nor can any other yield surface: on that flank (φ = 40°, slow
-release) the out-of-plane stress, 0.31 σ_nn, lies between the in-plane principal stresses (0.13 and
-1.46 σ_nn), the in-plane Mohr circle is at yield in every particle (median (c₁ − c₃)/((c₁ + c₃)
-sin φ_MC) = 1.00), and with K = 0.59 the formula above holds at most 37.5° even for sin φ_MC = 1.
-The flank's K is set by how it flows, not by what it can hold: the plastic flow is coaxial (the
-stress deviator follows the strain rate), and a draining flank stretches along its slope as it
-thins, which leaves σ_ss small when it stops; a surface flow on an incline, in simple shear, stops
-with K = 1 and at φ.
-Tried, not kept: a non-coaxial flow rule, the double shearing of Spencer 1964 and Mehrabadi & Cowin
-1978.  The plastic strain of a yielding particle was a shear along a stress characteristic of the
-Mohr–Coulomb surface (the planes at ±(45° − φ_MC/2) to the major compression), the one of the two
-that the velocity gradient shears the faster, so that a steady simple shear ends with its shear
-plane a characteristic: τ = tan φ_MC · σ_n on it and K = (1 + s²)/(1 − s²) with s = sin φ_MC, which
-a material-point test reached within a shear strain of 0.02.  With the true Mohr–Coulomb surface
-(sin φ_MC = sin φ) it raised the draining flanks to φ: φ = 32°, gate lifted at once 32.9° and slowly
-32.0°; φ = 40°, slowly 36.5° (lifted at once its surface cracked: 26.7° through the cracks, 40.4°
-along their upper envelope).  But the sand was weaker wherever its stress had not turned to the
-characteristic: the glass-base runouts at a = 0.5, 1 and 1.5 came out +57, +59 and +99 % (the law's
-bound is 20 %), the incline's layers stopped at 23.3°, 29.6° and 37.2° for φ = 25°, 32° and 40°, and
-the poured piles stood at 29.7° (φ = 32°) and 39.6° (40°).  Kept on the surface matched to the flows
-(sin φ_MC = tan φ), 0.3 of the rule's rotation (φ = 40°) let the incline's layer run on up to 45.1°
-and still left the slowly released column at 36.3°.  The draining flank's shortfall and the flows'
-strength come from the same flow rule, and neither variant holds both.  A single-slip form of the
-rule, re-built at the default step (cfl 0.8; kept on the branch ``experiment/double-shearing``, not
-on main): the stress returned by taking shear off the two characteristics only, their normal
-stresses kept, the slip shared between them in proportion to the rate at which the velocity
-gradient shears each (the full gradient, so that a simple shear's own plane wins over its spinning
-conjugate) plus an equal share s_L of the rate at which the load carries the stress past the
-surface; sin φ_MC = sin φ, the μ(I) rise on the characteristic's τ/σ_n.  A material point reaches
-the double-shearing state (simple shear: K = 1.68, 31.9° held for φ = 32°) and, sheared while it
-stretches along the shear plane at 0.16 of the shear rate, holds 30.0° and 37.5° for φ = 32° and
-40°, where the coaxial rule holds 26.0° and 31.4°.  With s_L = 0 the sand at rest crept (velocity
-noise sent its slip from one characteristic to the other): the slowly released columns stood at
-23.8° and 19.7°.  With s_L = 0.1 (0.2, 0.3) they stand at 31.3° (30.4°, 30.7°) and 37.3° (38.3°,
-38.1°), and at 23.4° for φ = 25°; the glass-base runouts at a = 0.5, 1, 3 are −4, +2, +4 % and the
-rough-base ones −16, −11, −7 %, all within the bound; the dam breaks stand at 20.5°, 27.0° and 31.7°
-and the 60° face at 20.0°, 29.5° and 39.4° for φ = 25°, 32° and 40°.  But the heaps built in three
-dimensions stood lower: the hollow cylinders at 23.6°, 27.6° and 32.6° (s_L = 0.2; 27.6° for φ = 32°
-at 0.1 and 27.5° at 0.3) and the poured φ = 25° pile at 22.3° (0.2 and 0.3), because on a round heap
-the least compression is the hoop stress and the characteristics that slip are not planes of the
-flank; and the incline's layer (60 cells long, free ends) ran on down to 22.9°, 29.6° and 36.1°
-(0.2; 34.2° for φ = 40° at 0.1; at 120 cells long, 38° for φ = 40°): wherever the stress has not
-turned to a characteristic the surface of sin φ is weaker than the coaxial rule's.  With the rise
-added to sin φ instead (about 1.7 times stronger at φ = 32°) and s_L = 0.1 the heaps stood at
-23.7°, 31.6° and 41.0° (poured) and 28.1°, 34.2° and 41.0° (hollow cylinder), the slowly released
-columns at 32.0° and 38.1°, but the incline stayed low (22.9°, 29.9°, 34.9°) and the dam breaks
-too (20.9°, 27.0°, 32.0°).  Not kept: it holds the plane draining flanks and the runouts and loses
-the round heaps and the incline.
-"""
+Where it stands (2-core CPU, default resolution, the default sand and step): the poured piles stand
+at 24.1°, 31.5° and 40.9° for φ = 25°, 32° and 40°, within 2° at 8 and 16 cells high (on an H100,
+24.1°, 30.2°, 38.3° at 16 and 23.7°, 28.6°, 34.1° at 32: not converged).  The collapsed columns
+stand under φ: 20.5°, 25.8° and 30.4° with the gate lifted at once, 23.0°, 28.2° and 32.6° released
+slowly, the hollow cylinders at 25.2°, 28.8° and 32.6°, the channel heaps at 20.5°, 24.6° and 36.9°;
+on grids of 12 to 96 cells across they converge 3–10° under φ.  A draining flank comes to rest
+stretched along its slope, with K = σ_ss/σ_nn ≈ 0.6, and the coaxial Mohr–Coulomb flow of
+``kernels.plasticity`` (matched so that τ = tan φ · σ_n in a steady shear, where K = 1) holds a
+slope θ with tan²θ = ((1 + K)/2)² sin²φ_MC − ((1 − K)/2)² there: 32.4° for φ = 40°.  The
+measurements behind this, and every change to the model tried against it, are in ``FINDINGS.md``
+next to this script."""
 
 from __future__ import annotations
 

@@ -38,113 +38,18 @@ surface, and the deposit's flank slope (20–80 % of H∞), its angle of repose;
 the fronts where the deposit is still 1, 2 and 3 mm thick (``runout_at_thickness``, a few grains of
 sand: the continuum's toe thins to what the grid can hold).
 
-At the default step (``SimConfig.cfl`` 0.8; the default sand, with the μ(I) rise below; 2-core CPU,
-glass base, φ = 32°) the runout errors for a = 0.5, 1, 1.5, 3 are −20, −14, −4, −11 % at 12 cells
-(the default) and −8, −5, +3, −4 % at 24, every one within the bound, and +7 % at 48 (a = 1.5: 55,296
-particles, 17 min; −4, +3, +7 % at 12, 24, 48 cells); the final heights −4 to −10 %.  At a = 1.5
-the fronts where the deposit is 1, 2 and 3 mm thick are at −3, −12, −21 % at 12 cells, −4, −12,
-−20 % at 24 and +1, −13, −21 % at 48.  On the rough base: −25, −25, −16, −20 % at 12 cells and −18,
-−14, −8, −11 % at 24.  On an H100 (CUDA, the same code; a few seconds a run) the 12-cell figures
-are the CPU's, and at 48 cells the glass gives +3, +6, +9, −8 % and the rough base −9, −8, +2,
-−13 %.  The figures that follow
-were measured at cfl 0.4, the default before: the APIC transfer damps the flow a little at every
-step (see the time step, below), and half as many steps damp it half as much (12 cells: −25, −21,
-−7, −13 % at cfl 0.4).
-
-The sand's friction rises in fast flows (the μ(I) rheology, ``SandMaterial.friction_rise``; Jop,
-Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.5 mm).  With it (the
-default sand; 2-core CPU, glass base, φ = 32°, cfl 0.4) the runout errors for a = 0.5, 1, 1.5, 3 are −25,
-−21, −7, −13 % at 12 cells, −12, −7, 0, −4 % at 24 and, at 48 (a = 1.5 only: 55,296
-particles, 31 min), +9 %; the final heights −4 to −9 % throughout.  On the rough base: −29, −30,
-−20, −22 % at 12 cells, −21, −20, −10, −11 % at 24 (heights −5 to −9 %).  The rise shortens the
-runouts by 5–22 points and halves their growth with each halving of dx (a = 1.5: −7, 0, +9 % at 12,
-24 and 48 cells, against +6, +22, +34 % without it): at 24 and 48 cells every glass-base figure is
-within the bound; at 12 cells a = 0.5 and 1 fall short of it, where the coarse grid damps the flow
-by the step (below; with the rise too, a = 1.5 at 12 cells runs out −7 % at cfl 0.4 and −24 % at
-0.1), and so does the rough base at 12 cells and for a = 0.5 at 24.  At a = 1.5 the fronts where the
-deposit is 1, 2 and 3 mm thick are at −5, −12 and −24 % at 12 cells, −2, −14 and −22 % at 24, +1,
-−12 and −20 % at 48: the body of the deposit and its 2 mm front have converged.
-``--friction-rise 0`` runs the rate-independent sand of earlier versions, whose figures follow.
-
-Without the rise (``--friction-rise 0``; 2-core CPU, glass base, φ = 32°), the runout errors for
-a = 0.5, 1, 1.5, 3 are −35, −35, −25, −23 % at 6 cells across (``--cells 6``: a column half the
-size at the same dx, nearly the same problem: this sand has no grain size, and only the small
-elastic strain ρgH/E differs);
-−17, −11, +6, −1 % at 12; +4, +7, +22, +15 % at 24; at 48 (a = 1.5 only: 55,296
-particles, 32 min on the CPU) +34 %. The final heights stay within 0 to −10 %. What keeps growing
-is a thin toe: at a = 1.5 the fronts where the deposit is 3 mm thick are at −20, −15 and −13 % at
-12, 24 and 48 cells, 2 mm thick at −13, −5 and −1 %, 1 mm thick at +8, +13 and +18 % (the 99.9 %
-front at 48 cells lies under 0.3 mm of sand).  The body of the deposit converges; the sheet ahead of
-it, thinner than a few grains, spreads the farther the finer the grid, since the continuum's only
-length is dx.  Real runouts depend on the grain size too (Warnett et al. 2014 find the spread of
-collapsed columns to depend on the column's size in grains).  On the rough base (``--floor
-rough``) the runouts are −25, −24, −9, −13 % at 12 cells and −9, −6, +5, +7 % at 24 (heights −4 to
-−10 %), and +26 % at 48 (a = 1.5, 55,296 particles, 30 min; its 1, 2 and 3 mm fronts at +10, −5 and
-−14 %): on this base too the runout grows with each halving of dx while the body converges.
-Before its friction was capped at tan φ the rough base held its grid nodes still, which took
-momentum out of the sand above at every step: −29, −26, −16, −14 % at 12 cells, −13, −12, +1, −2 %
-at 24 and +12 % at 48 (a = 1.5, 46 min); there the 2 and 3 mm fronts were at −0 and −11 % at
-48 cells, against −1 and −13 % on the glass: the body of the deposit came out the same on either
-base, only the toe differed.
-The base is not what depends on dx: a block of this sand sliding on the glass at 0.5 m/s stops after
-28.8, 29.0 and 29.4 mm at dx = 5, 2.5 and 1.25 mm (Coulomb, v²/2μg: 25.5 mm), and a sheet one to
-eight particles thick (1.25–10 mm at dx = 2.5 mm) after 25.7–29.0 mm, so the thin toe is not sliding
-on a too slippery floor: it is the flow that thins it.  (A first trial of the μ(I) rise, on the
-old rough base, gave a = 0.5 −24 % at 12 cells and −9 % at 24, a = 1.5 −5 % and +3 %, and at 6
-cells, dx = 5 mm on the same column, −33, −33, −24 and −27 %.)
-
-The time step (without the rise; a = 1.5, glass, ``--cfl``, ``SimConfig.cfl``; the step is
-cfl·dx/(c + v), c the elastic wave speed): at 12 cells the runout error is +4.8, +6.3, −1.8, −15.2
-and −24.9 % at cfl 0.7, 0.4 (the default then), 0.2, 0.1 and 0.05, the final height −7 to −9 %
-throughout. It follows the step in seconds, not the elastic CFL number: a skeleton ten times stiffer
-(E = 1 MPa, waves 3.2× faster) gives −10.2 % at cfl 0.4 and −31.2 % at 0.1, about what the default
-sand gives at the same steps in seconds. It is the collapse, not the settling behind the gate
-(settled at cfl 0.1 and collapsed at 0.4: +2.5 %; the other way round: −14.6 %). A block sliding on
-the glass is not the cause (the block above slides 29.6 and 29.4 mm at cfl 0.4 and 0.1), but a flow
-on it is partly: on the rough base the runout is −9 % at cfl 0.4 and −27 % at 0.1 (−16 and −27 % on
-the still nodes of the old rough base), a spread of 18 points against the glass's 21; at 6 cells on
-a floor of friction 0.3 it is +18 and −18 %, and even on a frictionless floor the front at 0.1 s has
-reached 1.41 L0 at cfl 0.4 and 1.20 L0 at 0.1, so the loss is in the flowing sand, and the floor's
-friction turns it into runout. A guess: grid-scale velocity noise that the one-sided conditions (the
-floor's friction, which acts on downward node velocity only, and the yield surface) rectify at every
-step, so it damps by the step. Against it: with 3³ particles a cell (``common.PPC`` 3; less noise)
-the spread is still 18 points (+3.9 % at cfl 0.4, −13.9 % at 0.1), and 4³ give +4.4 % at cfl 0.4. A
-FLIP share of 0.95 in the particle velocity update (less damping by the grid transfers), tried and
-not kept, gives +9.8 and −8.8 % at cfl 0.4 and 0.1: the spread narrows only from 21 to 19 points (a
-share of 0.99 throws the sand about: +95 % at cfl 0.4).  Also ruled out, each at cfl 0.4 and 0.1: a
-second-order elastic update F ← (I + h C + h²C²/2) F, against the first-order (I + h C) F whose
-spurious dilation grows with the step (+6.1 and −15.2 %), and no volume correction (+6.7 and −13.7
-%). At 24 cells the step matters little: +23.9 % at cfl 0.8, the step in seconds of the default
-12-cell run, against +22 % at cfl 0.4. So at the same step the runout grows from +6 % at 12 cells to
-+24 % at 24, and the 12-cell figures sit near the law partly through a damping of the coarse grid
-that grows with the number of steps.  Two parts of that damping are found, one is not.  (1) The grid
-transfer: a round trip grid → particles → grid of APIC with quadratic B-splines (2 particles a cell,
-1-D) keeps a sine wave of wavelength 4, 6, 8, 12, 16 and 32 cells with 18, 5, 1.7, 0.9, 0.1 and
-0.007 % of its energy lost at every step, so every flow feature a few cells across is damped by the
-step; an elastic shear wave 8 cells long (plasticity off) decays faster at cfl 0.1 than at 0.4.  On
-a frictionless floor the fast a = 1.5 front at 0.1 s has reached 1.41 L0 at cfl 0.4 and 1.20 L0 at
-0.1, and with a FLIP share of 0.95 it is 1.67 and 1.71 L0: the step no longer matters there.  (2)
-The old rough base, whose still nodes took momentum out every step (capped now; see above).  (3) Not
-found: on the glass, with the FLIP share of 0.95, the fast a = 1.5 runout is still −15 % at cfl 0.4
-and −29 % at 0.1, and its kinetic energy at 0.05 s is 14.3 and 8.3 mJ/kg: with a floor friction a
-second loss grows with the number of steps, although the floor's normal and friction impulses per
-second are the same at both steps (0.9–1.0 and 0.28–0.33 times the sand's weight).  Nor is it a
-volume drift of ``wp.svd3``'s float32 round trip (its singular values come out 1–2·10⁻⁷ low a call,
-so sand sheared at a fixed volume gains pressure by the step, +20 % in 1000 steps of 10⁻⁴ strain):
-with the trial strain's trace set to log det F and F rescaled to it, the a = 1.5 runout (with the
-μ(I) rise) is −7 % at cfl 0.4 and −24 % at 0.1, exactly as without.  Rousseau,
-Métivet, Rousseau, Daviet & Bertails-Descoubes 2023 ("Revisiting the role of friction coefficients
-in granular collapses", J. Fluid Mech.) reproduce their experimental collapses (over inclined
-erodible beds) with a constant-friction continuum provided the friction is set to the avalanche
-(starting) angle, not to the stop angle as generally done (our φ, ``SandMaterial.friction_angle``,
-is the stop angle), and discuss a hysteretic friction.  Tried, not kept: sand that did not yield in
-the step before held to the surface of φ + 3° (and of φ + 15°) leaves the dam-break runouts as they
-are (a = 0.5 −17 %, a = 1.5 +6 % at 12 cells, glass): the face that the gate leaves unsupported
-yields whatever its static strength, and the sand then flows at φ (on the deposits' slope it did not
-help either: ``angle_of_repose.py``).  How much the friction moves the runout: at φ = 35° (a = 1.5)
-it is −11.1 % at 12 cells and +6.1 % at 24 (cfl 0.8), against +6.3 % and +23.9 % at 32°; a = 0.5 at
-12 cells: −29.7 % against −17 %.
-"""
+The default sand's friction rises in fast flows (``SandMaterial.friction_rise``, the μ(I) rheology
+of Jop, Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.5 mm);
+``--friction-rise 0`` runs the rate-independent sand.  Where it stands (2-core CPU, the default sand
+and step, ``SimConfig.cfl`` 0.8, φ = 32°): on the glass the runout errors for a = 0.5, 1, 1.5, 3
+are −20, −14, −4, −11 % at 12 cells (the default) and −8, −5, +3, −4 % at 24, every one within the
+bound, the final heights −4 to −10 %; at a = 1.5 the fronts where the deposit is 1, 2 and 3 mm thick
+are at −3, −12, −21 % at 12 cells.  On the rough base: −25, −25, −16, −20 % at 12 cells and −18,
+−14, −8, −11 % at 24.  On an H100 (CUDA, the same code) the 12-cell figures are the CPU's, and at 48
+cells the glass gives +3, +6, +9, −8 % and the rough base −9, −8, +2, −13 %.  How the runouts
+depend on the time step (the APIC transfer damps the flow a little at every step), on the friction
+rise, the base and the grid, and what was tried against the coarse grid's shortfall, is in
+``FINDINGS.md`` next to this script."""
 
 from __future__ import annotations
 

@@ -20,29 +20,14 @@ shrinking, it stops.  Bisection on θ gives the critical slope θ_c; the law say
 the compression-cone match of Klar et al. 2016 the same layer runs on up to θ_c ≈ atan(√3·2 sin φ /
 (3 − sin φ)), 36.5° for φ = 32°.)
 
-The rough base and the time step (2-core CPU, φ = 32°): the rough table used to hold its grid nodes
-still, and the flowing layer then lost momentum at every step: at 36° its speed grew by 0.71, 0.62,
-0.51 and 0.35 m/s² at cfl 0.4, 0.2, 0.1 and 0.05 (8 cells deep; 0.36 and −0.07 at 4 cells, cfl 0.4
-and 0.1), where the Coulomb continuum gains g(sin θ − tan φ cos θ) = 0.81.  A still node deletes,
-every step, the momentum the grid transfer carries onto it from the sand above: a drag by the step,
-not by the second.  The rough floor is now a Coulomb table exactly as rough as the sand
-(``SimConfig.floor_friction``, capped at tan φ by the solver), and the layer gains 0.98 and 0.95
-m/s² at cfl 0.4 and 0.1 (8 cells deep; 0.82 and 0.79 at 4 cells): the time step no longer matters.
-It gains more than the Coulomb block, likely (not measured here) because a layer whose normal
-stresses differ (σ_xx ≠ σ_zz) holds less than tan φ · σ_zz on its horizontal planes
-(``angle_of_repose.py`` has the formula).  θ_c is 23.3°, 30.7° and 39.1° for φ = 25°, 32° and 40° at
-8 cells deep at the default step (cfl 0.8) with the μ(I) rise (the default sand); at cfl 0.4, 23.7°,
-30.7° and 39.4° with the rise, 23.3°, 30.3° and 39.4° without it (24.1°, 31.1°
-and 39.4° on the still nodes, which held the layer back by the step; at 16 cells deep, φ = 32°,
-30.7° on them).  The speeds above are without the rise.  The layer must be long: one half as long
-(7.5 cm, 2 cm deep, what ``--refine 2`` ran before it kept the size) still speeds up at 26.4°, its
-middle stretched by the slumping of its free ends.  Four times as long (``--length 240``, 60 cm;
-an H200, CUDA, the default sand and step) the layer stops at 24.4°, 31.4° and 39.4° for φ = 25°, 32°
-and 40°, against 23.3°, 30.7° and 39.1° at 60 cells in the same run: the ends still cost the short
-layer up to 1.1°.  (The double-shearing flow of the branch ``experiment/ds3d``, whose flowing layers
-carry σ_xx ≠ σ_zz, loses more to the ends: 22.9°, 29.6°, 34.6° at 60 cells, 24.1°, 31.1°, 34.9° at
-240.)
-"""
+The table is a Coulomb table exactly as rough as the sand (``SimConfig.floor_friction`` capped at
+tan φ by the solver; see ``FINDINGS.md`` for the still nodes it replaced, which held the layer back
+by the step).  θ_c is 23.3°, 30.7° and 39.1° for φ = 25°, 32° and 40° at 8 cells deep (2-core CPU,
+the default sand and step); four times as long (``--length 240``, 60 cm; an H200) the layer stops
+at 24.4°, 31.4° and 39.4°, against 23.3°, 30.7° and 39.1° at 60 cells in the same run: its free
+ends cost the short layer up to 1.1°.  (The double-shearing flow of the branch
+``experiment/ds3d``, whose flowing layers carry σ_xx ≠ σ_zz, loses more to the ends: 22.9°, 29.6°,
+34.6° at 60 cells, 24.1°, 31.1°, 34.9° at 240.)"""
 
 from __future__ import annotations
 

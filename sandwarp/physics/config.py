@@ -41,7 +41,7 @@ class SimConfig:
             can pass on, so a rough floor is a table exactly as rough as the sand.  (Holding the
             table's grid nodes still is not the same: every step it deletes the momentum that the
             grid transfer carries onto them, a drag that grows with the number of steps;
-            ``examples/validation/incline.py`` has the figures.)
+            ``examples/validation/FINDINGS.md`` has the figures.)
         walls: keep the sand inside the canvas (the grid's x/y bounds) with smooth, frictionless
             walls on its edges (the glass or perspex side walls of a laboratory channel).
         substeps_per_launch: steps per CUDA-graph launch (and per host check for NaN and time);
