@@ -132,3 +132,59 @@ def test_a_flank_is_fitted_on_the_part_of_the_surface_asked_for():
     assert common.flank_slope(r, top, within=(knee, math.inf)) == pytest.approx(40.0, abs=1e-6)
     assert 20.0 < common.flank_slope(r, top) < 40.0
     assert math.isnan(common.flank_slope(r, top, within=(5.0, 6.0)))  # nothing there
+
+
+class _Sand:
+    """The four solver members ``common.ParticleMaps`` reads: n_active, positions(), stress, vcorr."""
+
+    class _Host:
+        def __init__(self, a):
+            self.a = a
+
+        def numpy(self):
+            return self.a
+
+    def __init__(self, n: int, separated: int):
+        self.n_active = n
+        self._x = np.random.default_rng(0).random((n, 3))
+        self.stress = self._Host(np.tile(-100.0 * np.eye(3), (n, 1, 1)))  # 100 Pa of pressure
+        self.vcorr = self._Host(np.r_[np.full(separated, 0.01), np.zeros(n - separated)])
+
+    def positions(self):
+        return self._x
+
+
+def test_particle_maps_keep_a_bounded_record_spread_over_the_whole_run():
+    """``common.ParticleMaps`` snapshots once a period, thins itself to stay under its cap, and draws the separated sand."""
+    pytest.importorskip("matplotlib")
+    maps = common.ParticleMaps(0.01)
+    sand = _Sand(50, separated=10)
+    maps.record(sand, 0.0)
+    maps.record(sand, 0.005)  # within the period: not kept
+    assert len(maps.snapshots) == 1
+    for k in range(1, 1000):
+        maps.record(sand, 0.01 * k)
+    assert len(maps.snapshots) < common.ParticleMaps.MAX_SNAPSHOTS and maps.period > 0.01
+    times = [s[0] for s in maps.snapshots]
+    assert times[0] == 0.0 and times[-1] > 0.5 * 9.99  # the early and the late run both kept
+    t, x, z, pressure, separated = maps.snapshots[-1]
+    assert np.allclose(pressure, 100.0) and separated.sum() == 10 and x.shape == z.shape == (50,)
+    full = common.ParticleMaps(1.0)
+    for k in range(common.ParticleMaps.MAX_SNAPSHOTS):  # the snapshot that fills it (a deposit at rest) stays
+        full.record(sand, float(k), force=True)
+    assert len(full.snapshots) < common.ParticleMaps.MAX_SNAPSHOTS
+    assert full.snapshots[0][0] == 0.0 and full.snapshots[-1][0] == common.ParticleMaps.MAX_SNAPSHOTS - 1
+    fig = maps.figure(0.1, "test", "L0", marks=(1.0,))
+    assert len([ax for ax in fig.axes if ax.get_visible()]) == common.ParticleMaps.PANELS + 1  # and the colour bar
+    with pytest.raises(ValueError):
+        common.ParticleMaps(0.01).figure(0.1, "nothing")
+    with pytest.raises(ValueError):
+        common.ParticleMaps(0.0)
+
+
+def test_column_collapse_draws_its_particle_maps(tmp_path):
+    """``column_collapse.py --maps`` writes one figure of the particles through each column's collapse."""
+    pytest.importorskip("matplotlib")
+    assert column_collapse.main(["--fast", "--aspects", "1", "--maps", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "column_collapse_maps_a1_fast.png").stat().st_size > 10000
+    assert (tmp_path / "column_collapse_fast.json").exists()

@@ -2,7 +2,7 @@
 
     python examples/validation/column_collapse.py [--fast] [--out DIR] [--refine 2] [--aspects 0.5,1,1.5,3]
                                                   [--phi 32] [--floor rough|glass] [--release R] [--cfl 0.8]
-                                                  [--friction-rise 0.26]
+                                                  [--friction-rise 0.26] [--maps]
                                                   [--device cpu]
 
 Laboratory set-up (Lube, Huppert, Sparks & Freundt 2005, "Collapses of two-dimensional granular
@@ -36,7 +36,9 @@ dx = 2.5 mm; ``--refine 2`` halves dx at the same physical column).  Measured at
 where 99.9 % of the sand lies behind (a stray grain does not count), H∞ the highest point of the
 surface, and the deposit's flank slope (20–80 % of H∞), its angle of repose; and, to see the toe,
 the fronts where the deposit is still 1, 2 and 3 mm thick (``runout_at_thickness``, a few grains of
-sand: the continuum's toe thins to what the grid can hold).
+sand: the continuum's toe thins to what the grid can hold).  ``--maps`` also draws each column's
+particles at eight moments from the gate's opening to rest (``common.ParticleMaps``: their pressure,
+and the separated sand that carries none).
 
 The default sand's friction rises in fast flows (``SandMaterial.friction_rise``, the μ(I) rheology
 of Jop, Forterre & Pouliquen 2006, Nature 441, 727: Δμ = 0.26, I₀ = 0.279, grains 0.5 mm);
@@ -69,6 +71,7 @@ FAST_CELLS = 6
 ASPECTS = (0.5, 1.0, 1.5, 3.0)
 TOLERANCE = 0.20  # the issue's bound on |error| against the law
 TOE_THICKNESSES = (0.001, 0.002, 0.003)  # m: a few grains of sand (0.2–0.5 mm), where a photographed front ends
+MAPS_PERIOD = 0.02  # s of simulated time between the particle maps' snapshots (``--maps``; it doubles as they fill)
 GLASS = SimConfig().floor_friction
 FLOORS = {"rough": ROUGH_FLOOR, "glass": GLASS}
 
@@ -114,11 +117,13 @@ def lift_gate(sol: MPMSolver, stand, top: float, speed: float, chunk: float = 2e
 
 def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, floor: float = GLASS,
              device: str = "cpu", width_cells: int = 2, release: float | None = None,
-             cfl: float = SimConfig.cfl, friction_rise: float = SandMaterial.friction_rise) -> dict:
+             cfl: float = SimConfig.cfl, friction_rise: float = SandMaterial.friction_rise,
+             maps: common.ParticleMaps | None = None) -> dict:
     """Collapse one column; the figures of its deposit (see the module docstring).
 
     ``release``: None lifts the gate at once (the dam break of the laboratory laws); a number
-    lifts it at ``release``·√(g·H0) m/s (Sarlin et al. 2021; small: a quasi-static release)."""
+    lifts it at ``release``·√(g·H0) m/s (Sarlin et al. 2021; small: a quasi-static release).
+    ``maps``: records the particles from the gate's opening to rest (``common.ParticleMaps``)."""
     l0_cells, h0_cells = column_size(a, cells)
     L0, H0 = l0_cells * dx, h0_cells * dx
     law = runout_law(a)
@@ -135,10 +140,18 @@ def collapse(a: float, cells: int = CELLS, dx: float = DX, phi: float = 32.0, fl
         sol = MPMSolver(common.sand(settled, spacing, common.channel(length, width, height, dx), mat), cfg, device)
         common.move_state(gate, sol)
         fall = math.sqrt(H0 / cfg.gravity)
+
+        def beat(t: float) -> None:
+            timer.beat(t)
+            if maps is not None:
+                maps.record(sol, t)
+
         if release is not None:
             lift_gate(sol, lambda bottom: sol.set_gate(L0, bottom), height, release * math.sqrt(cfg.gravity * H0),
-                      progress=timer.beat)
-        common.run_to_rest(sol, 4.0 * fall, 20.0 * fall + 0.3, speed=2e-3, progress=timer.beat)
+                      progress=beat)
+        common.run_to_rest(sol, 4.0 * fall, 20.0 * fall + 0.3, speed=2e-3, progress=beat)
+        if maps is not None:
+            maps.record(sol, sol.time, force=True)  # the deposit at rest
     xp = sol.positions().astype(np.float64)
     front = float(np.percentile(xp[:, 0], 99.9)) + spacing / 2
     edges = np.arange(0.0, xp[:, 0].max() + 2 * spacing, spacing)
@@ -202,6 +215,8 @@ def main(argv=None) -> int:
                     help="lift the gate at this share of sqrt(g H0), in (0, 10] (default: at once)")
     ap.add_argument("--cfl", type=float, default=SimConfig.cfl,
                     help=f"CFL number of the time step, in (0, 1] (default {SimConfig.cfl:g})")
+    ap.add_argument("--maps", action="store_true",
+                    help="also draw each column's particles through its collapse: column_collapse_maps_a<a>.png")
     ap.add_argument("--friction-rise", type=float, default=SandMaterial.friction_rise,
                     help=f"the sand's μ(I) rise Δμ, in [0, {MAX_FRICTION_RISE:g}] "
                          f"(default {SandMaterial.friction_rise:g}; 0: rate-independent)")
@@ -215,19 +230,23 @@ def main(argv=None) -> int:
     aspects = [float(v) for v in args.aspects.split(",")] if args.aspects else ([1.0, 3.0] if args.fast else list(ASPECTS))
     cells = (args.cells or (FAST_CELLS if args.fast else CELLS)) * args.refine
     dx = DX / args.refine
-    rows = []
+    rows, suffix = [], "_fast" if args.fast else ""
     for a in aspects:
+        maps = common.ParticleMaps(MAPS_PERIOD) if args.maps else None
         r = collapse(a, cells, dx, args.phi, FLOORS[args.floor], args.device, release=args.release, cfl=args.cfl,
-                     friction_rise=args.friction_rise)
+                     friction_rise=args.friction_rise, maps=maps)
         rows.append(r)
         err = "transition" if r["runout_error"] is None else f"{100 * r['runout_error']:+.0f}%"
         print(f"a={a:g}: runout {r['runout']:.2f} (law {r['runout_law'] or float('nan'):.2f}, {err}), "
               f"H/L0 {r['height']:.2f} (law {r['height_law']:.2f}, {100 * r['height_error']:+.0f}%), "
               f"slope {r['deposit_slope_deg']:.1f}°, {r['particles']} particles, {r['wall_s']:.0f} s", flush=True)
+        if maps is not None:
+            figure = maps.figure(r["L0_m"], f"a = {a:g}, {cells} cells, φ = {args.phi:g}°", "L0", marks=(1.0,))
+            print(f"wrote {common.write_figure(args.out, f'column_collapse_maps_a{a:g}{suffix}', figure)}")
     record = {"experiment": "column collapse in a channel", "reference": "Lube et al. 2005, Phys. Rev. E 72, 041301",
               "release": args.release,  # None: the laws' dam break; a slow release runs out shorter (Sarlin et al. 2021)
               "tolerance": TOLERANCE, "all_within_tolerance": all(passes(r) for r in rows), "rows": rows}
-    js, png = common.write(args.out, "column_collapse" + ("_fast" if args.fast else ""), record, plot(rows))
+    js, png = common.write(args.out, "column_collapse" + suffix, record, plot(rows))
     print(f"wrote {js} and {png}")
     return 0
 

@@ -124,10 +124,19 @@ def write(out: str | Path, name: str, record: dict, figure) -> tuple[Path, Path]
     """Write ``record`` as ``<name>.json`` and the matplotlib ``figure`` as ``<name>.png`` into ``out``."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    js, png = folder / f"{name}.json", folder / f"{name}.png"
+    js = folder / f"{name}.json"
     js.write_text(json.dumps(record, indent=2, allow_nan=True))
+    return js, write_figure(out, name, figure)
+
+
+def write_figure(out: str | Path, name: str, figure) -> Path:
+    """Save the matplotlib ``figure`` as ``<name>.png`` in ``out`` (made if missing) and close it."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    png = folder / f"{name}.png"
     figure.savefig(png, dpi=110, bbox_inches="tight")
-    return js, png
+    pyplot().close(figure)
+    return png
 
 
 def pyplot():
@@ -163,6 +172,70 @@ class Timer:
         if now - self.last >= self.every:
             self.last = now
             print(f"  {self.label}: t = {t:.3f} s simulated, {now - self.t0:.0f} s", file=sys.stderr, flush=True)
+
+
+class ParticleMaps:
+    """Side views (x–z) of a run's particles at moments through it: their pressure, and the separated sand.
+
+    ``record(solver, t)`` (call it from the solver's ``progress``) keeps a snapshot of the active
+    particles, x and z (m), the pressure −tr τ / 3 (Pa) and whether they are separated (``vcorr`` > 0,
+    carrying no stress), once every ``period`` s of simulated time.  At most ``MAX_SNAPSHOTS`` are
+    kept: when full, every other one goes (the first and the newest stay) and the period doubles, so
+    a run of any length holds a bounded record spread over all of it.  ``figure(scale, label, unit)`` draws ``PANELS`` of them,
+    evenly spread, with positions over ``scale`` (m), a length named ``unit`` on the axes.
+    """
+
+    MAX_SNAPSHOTS = 32
+    PANELS = 8
+    SEPARATED = 1e-5  # vcorr (log-volume) above which a particle counts as separated
+
+    def __init__(self, period: float):
+        if not period > 0.0:
+            raise ValueError("ParticleMaps: the period must be positive")
+        self.period, self.snapshots = float(period), []
+
+    def record(self, solver, t: float, force: bool = False) -> None:
+        """Snapshot ``solver``'s particles at simulated time ``t`` (s) if a period has passed, or if ``force``."""
+        if not force and self.snapshots and t - self.snapshots[-1][0] < self.period:
+            return
+        n = solver.n_active
+        x = solver.positions()
+        tau = solver.stress.numpy()[:n]
+        pressure = -(tau[:, 0, 0] + tau[:, 1, 1] + tau[:, 2, 2]) / 3.0
+        separated = solver.vcorr.numpy()[:n] > self.SEPARATED
+        self.snapshots.append((float(t), x[:, 0].astype(np.float32), x[:, 2].astype(np.float32),
+                               pressure.astype(np.float32), separated))
+        if len(self.snapshots) >= self.MAX_SNAPSHOTS:  # thin out, keeping the first and the newest
+            self.snapshots = self.snapshots[:-1:2] + self.snapshots[-1:]
+            self.period *= 2.0
+
+    def figure(self, scale: float, label: str, unit: str = "m", marks: tuple = ()):
+        """The figure of up to ``PANELS`` snapshots (none recorded: ValueError); a thin vertical line at
+        each x of ``marks`` (in ``unit``s: a gate's place)."""
+        if not self.snapshots:
+            raise ValueError("ParticleMaps: nothing recorded")
+        plt = pyplot()
+        picks = sorted(set(np.linspace(0, len(self.snapshots) - 1, self.PANELS).round().astype(int)))
+        rows = -(-len(picks) // 2)
+        fig, axes = plt.subplots(rows, 2, figsize=(12, 2.8 * rows), squeeze=False, layout="constrained")
+        x_hi = max(float(s[1].max()) for s in self.snapshots) / scale
+        z_hi = max(float(s[2].max()) for s in self.snapshots) / scale
+        for ax in axes.flat[len(picks):]:
+            ax.set_visible(False)
+        for ax, i in zip(axes.flat, picks):
+            t, x, z, pressure, separated = self.snapshots[i]
+            held = ~separated
+            dots = ax.scatter(x[held] / scale, z[held] / scale, s=2, c=np.log10(np.maximum(pressure[held], 1.0)),
+                              cmap="viridis", vmin=0.0, vmax=3.0)
+            ax.scatter(x[separated] / scale, z[separated] / scale, s=2, c="tab:red")
+            for mark in marks:
+                ax.axvline(mark, color="0.5", lw=0.6)
+            ax.set(xlim=(0.0, 1.02 * x_hi), ylim=(0.0, 1.05 * z_hi), aspect="equal", xlabel=f"x / {unit}",
+                   ylabel=f"z / {unit}",
+                   title=f"{label}: t = {t:.2f} s, {100 * separated.mean():.0f} % separated (red)")
+            ax.title.set_fontsize(8)
+        fig.colorbar(dots, ax=axes, shrink=0.6, label="log10 pressure (Pa) of the sand in contact")
+        return fig
 
 
 def material(phi: float, friction_rise: float = SandMaterial.friction_rise) -> SandMaterial:
