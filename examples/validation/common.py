@@ -122,11 +122,10 @@ def relative_error(value: float, reference: float) -> float:
 
 def write(out: str | Path, name: str, record: dict, figure) -> tuple[Path, Path]:
     """Write ``record`` as ``<name>.json`` and the matplotlib ``figure`` as ``<name>.png`` into ``out``."""
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    js = folder / f"{name}.json"
+    png = write_figure(out, name, figure)
+    js = Path(out) / f"{name}.json"
     js.write_text(json.dumps(record, indent=2, allow_nan=True))
-    return js, write_figure(out, name, figure)
+    return js, png
 
 
 def write_figure(out: str | Path, name: str, figure) -> Path:
